@@ -32,8 +32,8 @@ from controller import RobotController, SensorSnapshot
 from controller.pvfc import coupling_torque
 from firmware_model.node import ControllerNode
 from firmware_model.params import controller_params, initial_pose
-from hil.plant_node import PlantNode
-from hil.runner import RunOptions, run_lockstep
+from hil.emulator.node import PlantNode
+from hil.run.lockstep import RunOptions, run_lockstep
 
 TARGET_US = 25.0
 

@@ -45,9 +45,10 @@ from _common import (
 import config
 import dbc
 from dbc import MessageKind
-from hil.bus import drain, open_bus, unique_virtual_channel
-from hil.busload import scenario_frames
-from hil.runner import RunOptions, run_lockstep
+from firmware_model.bus import drain, open_bus
+from hil.design.busload import scenario_frames
+from hil.run.bus import unique_virtual_channel
+from hil.run.lockstep import RunOptions, run_lockstep
 
 K = MessageKind
 TARGET_RATIO = 2.0

@@ -30,8 +30,8 @@ from _common import (
 
 import config
 from firmware_model.node import ControllerNode
-from hil.plant_node import PlantNode, build_plant
-from hil.runner import RunOptions, run_lockstep
+from hil.emulator.node import PlantNode, build_plant
+from hil.run.lockstep import RunOptions, run_lockstep
 
 Torques = list[tuple[float, float]]
 

@@ -49,7 +49,7 @@ def child(robots: int, seconds: float) -> None:
     from _common import scenario_with_robots, short_scenario
 
     import config
-    from hil.runner import RunOptions, run_lockstep
+    from hil.run.lockstep import RunOptions, run_lockstep
 
     base = config.load_file("seed_circle")
     scn = base if robots == base.n_robots else scenario_with_robots(base, robots)
@@ -65,21 +65,33 @@ INSIDE = "(included in the above)"
 TIMED = (
     ("bus send (python-can virtual)", None, "can.interfaces.virtual:VirtualBus.send"),
     ("bus recv (drain)", None, "can.bus:BusABC.recv"),
-    ("supervisor", None, "hil.supervisor:Supervisor.observe"),
-    ("supervisor frames", None, "hil.supervisor:Supervisor.frames"),
-    ("plant node begin_tick (sensors)", None, "hil.plant_node:PlantNode.begin_tick"),
-    ("plant joints()", "plant node begin_tick (sensors)", "hil.plant:CooperativePlant.joints"),
+    ("supervisor", None, "hil.emulator.supervisor:Supervisor.observe"),
+    ("supervisor frames", None, "hil.emulator.supervisor:Supervisor.frames"),
+    ("plant node begin_tick (sensors)", None, "hil.emulator.node:PlantNode.begin_tick"),
+    (
+        "plant joints()",
+        "plant node begin_tick (sensors)",
+        "hil.emulator.plant:CooperativePlant.joints",
+    ),
     ("controller node receive", None, "firmware_model.node:ControllerNode.receive"),
     ("controller node step", None, "firmware_model.node:ControllerNode.step"),
     ("RobotController.step", "controller node step", "controller.cooperative:RobotController.step"),
-    ("plant node receive", None, "hil.plant_node:PlantNode.receive"),
-    ("node telemetry row", None, "hil.runner:node_row"),
-    ("PlantTicker.end_tick", None, "hil.runner:PlantTicker.end_tick"),
-    ("telemetry row (_row)", "PlantTicker.end_tick", "hil.runner:_row"),
-    ("Telemetry.append", "PlantTicker.end_tick", "hil.telemetry:Telemetry.append"),
-    ("InstabilityMonitor.update", "PlantTicker.end_tick", "hil.analysis:InstabilityMonitor.update"),
-    ("plant node end_tick", "PlantTicker.end_tick", "hil.plant_node:PlantNode.end_tick"),
-    ("CooperativePlant.step (RK4)", "plant node end_tick", "hil.plant:CooperativePlant.step"),
+    ("plant node receive", None, "hil.emulator.node:PlantNode.receive"),
+    ("node telemetry row", None, "hil.run.lockstep:node_row"),
+    ("PlantTicker.end_tick", None, "hil.run.lockstep:PlantTicker.end_tick"),
+    ("telemetry row (_row)", "PlantTicker.end_tick", "hil.run.lockstep:_row"),
+    ("Telemetry.append", "PlantTicker.end_tick", "hil.analysis.telemetry:Telemetry.append"),
+    (
+        "InstabilityMonitor.update",
+        "PlantTicker.end_tick",
+        "hil.analysis.monitor:InstabilityMonitor.update",
+    ),
+    ("plant node end_tick", "PlantTicker.end_tick", "hil.emulator.node:PlantNode.end_tick"),
+    (
+        "CooperativePlant.step (RK4)",
+        "plant node end_tick",
+        "hil.emulator.plant:CooperativePlant.step",
+    ),
     ("codec Sender.message, all senders", INSIDE, "dbc.codec:Sender.message"),
 )
 
@@ -93,7 +105,7 @@ def timers(robots: int, seconds: float) -> dict[str, Any]:
     from _common import scenario_with_robots, short_scenario
 
     import config
-    from hil.runner import RunOptions, run_lockstep
+    from hil.run.lockstep import RunOptions, run_lockstep
 
     spent: dict[str, float] = dict.fromkeys((t[0] for t in TIMED), 0.0)
     calls: dict[str, int] = dict.fromkeys(spent, 0)

@@ -8,15 +8,20 @@ hands them over in a :class:`SensorSnapshot`.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import NamedTuple, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
 
 from controller.robot_model import RobotModel
 
 TWO_PI = 2.0 * math.pi
 
+Angle = TypeVar("Angle", float, NDArray[np.float64])
 
-def wrap(a: float) -> float:
-    """Wrap an angle to [−π, π) (rad)."""
+
+def wrap(a: Angle) -> Angle:
+    """Wrap an angle (rad, a float or an array elementwise) to [−π, π)."""
     return (a + math.pi) % TWO_PI - math.pi
 
 

@@ -13,6 +13,7 @@ machines and :mod:`dbc.errors` for the exceptions.
 
 from dbc._spec import MessageKind, MessageSpec, SignalSpec
 from dbc.codec import (
+    HEARTBEAT_MISSES,
     Codec,
     Decoded,
     Receiver,
@@ -24,9 +25,12 @@ from dbc.codec import (
 )
 from dbc.e2e import DEFAULT_MAX_DELTA, E2EResult, E2EStatus
 from dbc.errors import DbcError, DbcLoadError, DecodeError, EncodeError
+from dbc.values import STOPPED_STATES, MotorMode, NodeState, PlantState, SupervisorCommand
 
 __all__ = [
     "DEFAULT_MAX_DELTA",
+    "HEARTBEAT_MISSES",
+    "STOPPED_STATES",
     "Codec",
     "DbcError",
     "DbcLoadError",
@@ -37,9 +41,13 @@ __all__ = [
     "EncodeError",
     "MessageKind",
     "MessageSpec",
+    "MotorMode",
+    "NodeState",
+    "PlantState",
     "Receiver",
     "Sender",
     "SignalSpec",
+    "SupervisorCommand",
     "default_dbc_path",
     "load",
     "load_file",

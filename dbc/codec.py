@@ -56,6 +56,13 @@ __all__ = [
 
 DEFAULT_DBC_NAME = "pvfc_hil.dbc"
 DBC_ENCODING = "cp1252"
+
+#: Cycles a cyclic frame may miss before its receiver counts the sender as lost.
+#: One lost frame is bus noise (a CRC error, an arbitration loss against a
+#: babbling node); three in a row at a 20 ms Status or 100 ms Supervisor cycle
+#: is a sender that has stopped — and still short of the FTTI of a team that
+#: carries an object at 0.1 m/s (0.3 s is 3 cm of travel).
+HEARTBEAT_MISSES = 3
 """Text encoding of DBC files (the Vector convention, also cantools' default)."""
 
 SignalValues = Mapping[str, float]
@@ -486,6 +493,14 @@ class Codec:
             raise DbcError(f"{spec.name} has no cycle time (GenMsgSendType {spec.send_type})")
         return spec.cycle_time_ms / 1000.0
 
+    def timeout_s(self, kind: MessageKind | str, misses: int = HEARTBEAT_MISSES) -> float:
+        """How long a receiver waits for a cyclic ``kind`` before it counts the sender lost (s).
+
+        ``misses`` cycles of the DBC's ``GenMsgCycleTime`` (opendbc's rule: a
+        message timeout derives from its expected rate, never a literal).
+        """
+        return misses * self.cycle_time_s(kind)
+
     def send_type(self, kind: MessageKind | str) -> str:
         """``GenMsgSendType`` of ``kind``: ``"Cyclic"`` or ``"OnEvent"``."""
         return self._reference(kind).send_type
@@ -547,6 +562,26 @@ class Codec:
                 k = self._kind(kind).value
                 return f"{k}.{name} = {v!r} is outside [{lo!r}, {hi!r}]"
         return None
+
+    def saturate(
+        self, kind: MessageKind | str, values: Mapping[str, int | float]
+    ) -> dict[str, float]:
+        """``values`` clamped to their signals' DBC ranges (diagnostics saturate, never fail).
+
+        For signals whose value is a measurement *about* the sender (loop
+        statistics, energies) a value beyond the range is still best reported
+        as the range's end; ``+inf`` becomes the maximum and NaN the minimum.
+        Control signals are never saturated here: their limits are the
+        firmware's (``firmware_model.limits``), and strict encoding rejects
+        anything else.
+        """
+        k = self._kind(kind)
+        out: dict[str, float] = {}
+        for name, v in values.items():
+            lo, hi = self.signal_range(k, name)
+            x = float(v)
+            out[name] = lo if x != x else min(max(x, lo), hi)
+        return out
 
     def signal_scale(self, kind: MessageKind | str, name: str) -> float:
         """Physical value of one raw step of a signal (the DBC scale factor)."""

@@ -12,16 +12,12 @@ from firmware_model.errors import (
 )
 from firmware_model.faults import FaultFlag
 from firmware_model.node import ControllerNode
-from firmware_model.state import MotorMode, NodeState, SupervisorCommand
 
 __all__ = [
     "ControllerNode",
     "FaultFlag",
-    "MotorMode",
     "NodeError",
     "NodeInitializationError",
     "NodeOperationError",
-    "NodeState",
     "NodeTimeoutError",
-    "SupervisorCommand",
 ]

@@ -25,11 +25,19 @@ from firmware_model.errors import NodeInitializationError
 
 log = logging.getLogger(__name__)
 
+#: Acceptance mask of a standard (CAN 2.0A) identifier: all 11 bits must match.
+STANDARD_ID_MASK = 0x7FF
+
 #: Interfaces whose acceptance filters act before ``recv`` (kernel or hardware).
 KERNEL_FILTERING = frozenset({"socketcan"})
 
 #: Interfaces that can keep the timestamp the sender stamped.
 TIMESTAMP_PRESERVING = frozenset({"virtual", "remote"})
+
+
+def can_filters(ids: frozenset[int] | set[int]) -> list[dict[str, int | bool]]:
+    """python-can acceptance filters that pass exactly the standard (11-bit) ``ids``."""
+    return [{"can_id": i, "can_mask": STANDARD_ID_MASK, "extended": False} for i in sorted(ids)]
 
 
 def bus_config(

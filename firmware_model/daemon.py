@@ -52,7 +52,7 @@ from typing import Any
 import can
 
 from config import Scenario
-from dbc import Codec, MessageKind
+from dbc import Codec, MessageKind, NodeState
 from dbc import load_file as load_dbc
 from firmware_model.bus import BusPort
 from firmware_model.errors import NodeInitializationError
@@ -67,7 +67,6 @@ from firmware_model.scheduler import (
     configure_realtime,
     restore_realtime,
 )
-from firmware_model.state import NodeState
 from firmware_model.telemetry import FILE_COLUMNS, NodeTelemetry
 
 K = MessageKind

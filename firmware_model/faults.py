@@ -1,4 +1,4 @@
-"""Fault flags of a controller node (the ``FaultFlags`` signal of ``R{i}_Status``)."""
+"""A controller node's fault flags (``R{i}_Status.FaultFlags``) and the latch that keeps them."""
 
 from __future__ import annotations
 
@@ -24,3 +24,48 @@ class FaultFlag(enum.IntFlag):
     OVERRUN = 1 << 12  # realtime loop missed its deadline
     IMPLAUSIBLE = 1 << 13  # a frame passed E2E but its content cannot be real (frozen/stuck)
     MOTOR_OFF = 1 << 14  # PlantStatus says our motor driver cut torque while we drive
+
+
+#: Faults that end in FAULT (motors off) rather than SAFE_STOP.
+FATAL = FaultFlag.NONFINITE | FaultFlag.SPOOFED_COMMAND | FaultFlag.ESTOP
+
+#: Faults that stop a running robot with dissipative torques (SAFE_STOP).
+STOPPING = (
+    FaultFlag.ODOMETRY_TIMEOUT
+    | FaultFlag.FORCE_TIMEOUT
+    | FaultFlag.SUPERVISOR_TIMEOUT
+    | FaultFlag.PLANT_TIMEOUT
+    | FaultFlag.MOTOR_OFF
+)
+
+
+class FaultLatch:
+    """The node's latched faults and when each flag was first raised (until cleared).
+
+    Attributes
+    ----------
+    faults : FaultFlag
+        Every flag raised since start or the last :meth:`clear`.
+    first_t : dict of str to float
+        Time (s) each flag was first raised, by flag name.
+    """
+
+    __slots__ = ("faults", "first_t")
+
+    def __init__(self) -> None:
+        self.faults = FaultFlag.NONE
+        self.first_t: dict[str, float] = {}
+
+    def raise_(self, flag: FaultFlag, t: float) -> None:
+        """Latch ``flag`` (one bit or several) at time ``t`` (s)."""
+        new = flag & ~self.faults
+        if new:
+            for bit in FaultFlag:
+                if bit & new:
+                    self.first_t.setdefault(bit.name or str(int(bit)), t)
+            self.faults |= flag
+
+    def clear(self) -> None:
+        """Forget every flag (a supervisor RESET, a restart)."""
+        self.faults = FaultFlag.NONE
+        self.first_t.clear()

@@ -1,6 +1,6 @@
 """What a controller node knows about itself, per tick, for a run's telemetry.
 
-The run's telemetry table (``hil.telemetry``) has, per robot, columns from
+The run's telemetry table (``hil.analysis.telemetry``) has, per robot, columns from
 the plant's truth and columns only the node knows (its estimates, its
 flywheel, its energy, its state). :func:`node_row` gives the latter; the
 in-process runner calls it on live nodes, and a controller daemon records it

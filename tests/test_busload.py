@@ -1,4 +1,4 @@
-"""Bus load and CAN response-time analysis (``hil.busload``, ``pvfc-hil busload``).
+"""Bus load and CAN response-time analysis (``hil.design.busload``, ``pvfc-hil busload``).
 
 The analysis is checked three ways: against examples computed by hand from
 the equations of Davis, Burns, Bril & Lukkien (2007) (the iterations are
@@ -22,9 +22,10 @@ from hypothesis import strategies as st
 import config
 import dbc
 from dbc import MessageKind
-from hil import busload as bl
-from hil.cli import main
-from hil.cmd_common import EXIT_USAGE, EXIT_VERDICT
+from hil.cli.common import EXIT_USAGE, EXIT_VERDICT
+from hil.cli.main import main
+from hil.design import busload as bl
+from hil.design import timing as tm
 
 K = MessageKind
 US = Fraction(1, 1_000_000)
@@ -40,11 +41,11 @@ def seed() -> config.Scenario:
     return config.load_file("seed_circle")
 
 
-def frame(name: str, prio: int, dlc: int, period_us: int, jitter_us: int = 0) -> bl.Frame:
-    return bl.Frame(name, (prio, 0), dlc, period_us * US, jitter_us * US)
+def frame(name: str, prio: int, dlc: int, period_us: int, jitter_us: int = 0) -> tm.Frame:
+    return tm.Frame(name, (prio, 0), dlc, period_us * US, jitter_us * US)
 
 
-def by_name(results: list[bl.FrameResult]) -> dict[str, bl.FrameResult]:
+def by_name(results: list[tm.FrameResult]) -> dict[str, tm.FrameResult]:
     return {r.frame.name: r for r in results}
 
 
@@ -55,13 +56,13 @@ def test_worst_case_stuffing_formula_from_the_frame_fields() -> None:
     # CRC delimiter 1, ACK 2, EOF 7 and the 3-bit interframe space are not (13).
     for n in range(9):
         stuffed = 1 + 11 + 1 + 1 + 1 + 4 + 8 * n + 15
-        assert bl.frame_bits(n) == stuffed + (stuffed - 1) // 4 + 13 == 55 + 10 * n
+        assert tm.frame_bits(n) == stuffed + (stuffed - 1) // 4 + 13 == 55 + 10 * n
         # 29-bit: + SRR 1, IDE 1, 18 more id bits, r1 1 (= 20 more stuffed bits)
-        assert bl.frame_bits(n, extended_id=True) == 80 + 10 * n
-    assert bl.frame_bits(8) == 135  # the longest classical 11-bit frame
+        assert tm.frame_bits(n, extended_id=True) == 80 + 10 * n
+    assert tm.frame_bits(8) == 135  # the longest classical 11-bit frame
     for bad in (-1, 9, 64):
         with pytest.raises(ValueError, match=r"outside \[0, 8\]"):
-            bl.frame_bits(bad)
+            tm.frame_bits(bad)
 
 
 # ----------------------------------------------------------- hand examples
@@ -69,7 +70,7 @@ def test_three_frames_by_hand_second_instance_is_the_worst() -> None:
     # 125 kbit/s (τ_bit = 8 µs), 7 data bytes: C = 55 + 70 = 125 bit times = 1000 µs.
     # A: T = 2.5 ms, B: T = 3.5 ms, C: T = 3.5 ms (priority A > B > C), J = 0, D = T.
     frames = [frame("A", 1, 7, 2500), frame("B", 2, 7, 3500), frame("C", 3, 7, 3500)]
-    r = by_name(bl.analyse(frames, 125_000))
+    r = by_name(tm.analyse(frames, 125_000))
     for x in r.values():
         assert x.C_s == 1000 * US
     # A: B_A = max(C_B, C_C) = 1000. Busy period t = 1000 + ⌈t/2500⌉·1000: 1000 → 2000 → 2000,
@@ -93,7 +94,7 @@ def test_three_frames_by_hand_second_instance_is_the_worst() -> None:
     assert (r["C"].busy_s, r["C"].instances, r["C"].worst_instance) == (7000 * US, 2, 1)
     assert r["C"].R_s == 3500 * US
     assert all(x.schedulable for x in r.values())  # R_C = D_C is schedulable (exact arithmetic)
-    assert bl.utilization(frames, 125_000) == Fraction(1000, 2500) + 2 * Fraction(1000, 3500)
+    assert tm.utilization(frames, 125_000) == Fraction(1000, 2500) + 2 * Fraction(1000, 3500)
 
 
 def test_jitter_and_the_tau_bit_term_by_hand() -> None:
@@ -105,7 +106,7 @@ def test_jitter_and_the_tau_bit_term_by_hand() -> None:
     #               R_B = 3000 (A's second, jittered instance can arrive before B starts).
     # A: R_A = J_A + w_A + C_A with w_A(0) = B_A = 1000: 1492 + 2000 = 3492 > D_A = 2500.
     for j_a, r_b in ((1492, 2000), (1493, 3000)):
-        r = by_name(bl.analyse([frame("A", 1, 7, 2500, j_a), frame("B", 2, 7, 3500)], 125_000))
+        r = by_name(tm.analyse([frame("A", 1, 7, 2500, j_a), frame("B", 2, 7, 3500)], 125_000))
         assert r["B"].R_s == r_b * US
         assert r["A"].R_s == (j_a + 2000) * US
         assert not r["A"].schedulable and r["B"].schedulable
@@ -113,7 +114,7 @@ def test_jitter_and_the_tau_bit_term_by_hand() -> None:
 
 def test_overloaded_priority_level_is_unbounded() -> None:
     # C = 135 µs at 1 Mbit/s: A every 300 µs (45 %) and B every 150 µs (90 %) overload the bus.
-    results = by_name(bl.analyse([frame("A", 1, 8, 300), frame("B", 2, 8, 150)], 1_000_000))
+    results = by_name(tm.analyse([frame("A", 1, 8, 300), frame("B", 2, 8, 150)], 1_000_000))
     # A: busy period 135 + ⌈t/300⌉·135: 135 → 270 → 270, one instance, R = B + C = 270 ≤ 300
     assert results["A"].schedulable
     assert results["A"].R_s == 270 * US
@@ -123,12 +124,12 @@ def test_overloaded_priority_level_is_unbounded() -> None:
 
 def test_invalid_frame_sets_are_rejected() -> None:
     with pytest.raises(ValueError, match="share priority"):
-        bl.analyse([frame("A", 1, 8, 1000), frame("B", 1, 8, 2000)], 1_000_000)
-    late = bl.Frame("A", (1, 0), 8, 1000 * US, deadline_s=2000 * US)
+        tm.analyse([frame("A", 1, 8, 1000), frame("B", 1, 8, 2000)], 1_000_000)
+    late = tm.Frame("A", (1, 0), 8, 1000 * US, deadline_s=2000 * US)
     with pytest.raises(ValueError, match="constrained"):
-        bl.analyse([late], 1_000_000)
+        tm.analyse([late], 1_000_000)
     with pytest.raises(ValueError, match="must be > 0"):
-        bl.analyse([frame("A", 1, 8, 0)], 1_000_000)
+        tm.analyse([frame("A", 1, 8, 0)], 1_000_000)
 
 
 # --------------------------------------------- against a simulated bus
@@ -160,9 +161,9 @@ def simulate_synchronous(frames: list[tuple[int, int]], horizon: int) -> list[in
 @given(st.lists(st.tuples(st.integers(0, 8), st.integers(300, 3000)), min_size=2, max_size=5))
 def test_simulated_response_never_exceeds_the_analysis(specs: list[tuple[int, int]]) -> None:
     frames = [frame(f"F{i}", i, dlc, period) for i, (dlc, period) in enumerate(specs)]
-    assume(bl.utilization(frames, 1_000_000) < Fraction(9, 10))
-    results = bl.analyse(frames, 1_000_000)
-    c_t = [(bl.frame_bits(dlc), period) for dlc, period in specs]
+    assume(tm.utilization(frames, 1_000_000) < Fraction(9, 10))
+    results = tm.analyse(frames, 1_000_000)
+    c_t = [(tm.frame_bits(dlc), period) for dlc, period in specs]
     busy = results[-1].busy_s
     assert busy is not None
     simulated = simulate_synchronous(c_t, horizon=int(busy / US) + max(p for _, p in specs))
@@ -215,8 +216,8 @@ def test_more_robots_more_load(seed: config.Scenario, codec: dbc.Codec) -> None:
     for n in range(1, codec.max_robots + 4):
         frames = bl.scenario_frames(slow, codec, n_robots=n)
         assert len(frames) == 4 + 6 * n
-        loads.append(bl.utilization(frames, 1_000_000))
-        worst_r.append(max(r.R_s for r in bl.analyse(frames, 1_000_000) if r.R_s is not None))
+        loads.append(tm.utilization(frames, 1_000_000))
+        worst_r.append(max(r.R_s for r in tm.analyse(frames, 1_000_000) if r.R_s is not None))
     assert all(a < b for a, b in itertools.pairwise(loads))
     assert all(a <= b for a, b in itertools.pairwise(worst_r))
     # more per-tick traffic, fewer robots fit
@@ -355,9 +356,9 @@ def test_the_documented_rate_choice_matches_the_analysis(
     seed: config.Scenario, codec: dbc.Codec
 ) -> None:
     # the --help text quotes these numbers; they must stay what the analysis computes
-    per_robot = sum(bl.frame_bits(codec.dlc(k)) for k in (K.ODOMETRY, K.FORCE, K.MOTOR_CMD))
+    per_robot = sum(tm.frame_bits(codec.dlc(k)) for k in (K.ODOMETRY, K.FORCE, K.MOTOR_CMD))
     assert f"{per_robot} bit times per robot and tick" in bl.RATE_CHOICE
-    assert f"plus {bl.frame_bits(codec.dlc(K.SYNC))} for Sync" in bl.RATE_CHOICE
+    assert f"plus {tm.frame_bits(codec.dlc(K.SYNC))} for Sync" in bl.RATE_CHOICE
     for rate in (500.0, 1000.0):
         scn = config.with_overrides(seed, {"timing.control_rate_hz": rate})
         u = bl.busload(scn, codec).utilization

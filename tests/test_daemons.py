@@ -24,18 +24,18 @@ from test_daemons_common import (
 
 import dbc
 from dbc import MessageKind as K
-from firmware_model.bus import bus_config, open_bus
+from dbc import MotorMode, NodeState
+from firmware_model.bus import bus_config, drain, open_bus
 from firmware_model.daemon import ControllerDaemon, DaemonOptions
 from firmware_model.errors import NodeInitializationError
 from firmware_model.faults import FaultFlag
-from firmware_model.state import MotorMode, NodeState
 from firmware_model.telemetry import FILE_COLUMNS, NODE_COLUMNS
-from hil.bus import drain, unique_virtual_channel
-from hil.cli import main
-from hil.launch import run_threads
-from hil.plant_daemon import PlantDaemon, PlantOptions
-from hil.runner import PlantTicker, RunOptions, run_lockstep
-from hil.telemetry import ROBOT_COLUMNS, Telemetry
+from hil.analysis.telemetry import ROBOT_COLUMNS, Telemetry
+from hil.cli.main import main
+from hil.daemons.plant import PlantDaemon, PlantOptions
+from hil.daemons.threads import run_threads
+from hil.run.bus import unique_virtual_channel
+from hil.run.lockstep import PlantTicker, RunOptions, run_lockstep
 
 
 def wait_for(cond: Callable[[], object], timeout: float = 20.0) -> bool:

@@ -12,7 +12,7 @@ import can
 import config
 import dbc
 from dbc import MessageKind as K
-from firmware_model.state import MotorMode
+from dbc import MotorMode
 
 #: summarize()'s keys that are bookkeeping of how the run was executed, not metrics
 RUN_FIELDS = {"frames_sent", "frames_recorded", "wall_time_s", "loop"}

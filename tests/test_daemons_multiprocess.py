@@ -27,10 +27,10 @@ from test_daemons_common import (
 import config
 import dbc
 from dbc import MessageKind as K
-from firmware_model.state import MotorMode
-from hil.cli import main
-from hil.launch import free_port, remote_url, start_remote_server
-from hil.runner import RunOptions, run_lockstep
+from dbc import MotorMode
+from hil.cli.main import main
+from hil.daemons.remote import free_port, remote_url, start_remote_server
+from hil.run.lockstep import RunOptions, run_lockstep
 
 pytestmark = pytest.mark.multiprocess
 

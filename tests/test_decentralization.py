@@ -13,7 +13,7 @@ import config
 import dbc
 from dbc import MessageKind as K
 from firmware_model import ControllerNode
-from hil.runner import RunOptions, run_lockstep
+from hil.run.lockstep import RunOptions, run_lockstep
 
 
 def _scenario() -> config.Scenario:

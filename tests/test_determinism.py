@@ -7,7 +7,7 @@ from pathlib import Path
 import can
 
 import config
-from hil.runner import RunOptions, run_lockstep
+from hil.run.lockstep import RunOptions, run_lockstep
 
 
 def _short(seed: int) -> config.Scenario:

@@ -14,8 +14,8 @@ import pytest
 import config
 import dbc
 from dbc import MessageKind as K
-from hil.campaign import default_matrix, nominal_cases, run_campaign
-from hil.faults import BusArbiter, FaultInjector, parse_fault
+from hil.faults.campaign import default_matrix, nominal_cases, run_campaign
+from hil.faults.injector import BusArbiter, FaultInjector, parse_fault
 
 T_F = 6.0
 

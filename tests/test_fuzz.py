@@ -12,7 +12,7 @@ import config
 import dbc
 from dbc import DecodeError
 from firmware_model import ControllerNode
-from hil.plant_node import PlantNode
+from hil.emulator.node import PlantNode
 
 CODEC = dbc.load_file()
 SCN = config.load_file("triangle3")

@@ -16,9 +16,9 @@ from hypothesis import strategies as st
 import config
 from controller import AccelerationObserver, gains
 from controller.gains import Requirements, Verdict
-from hil.cli import main
-from hil.cmd_common import EXIT_VERDICT
-from hil.gaincheck import check_scenario
+from hil.cli.common import EXIT_VERDICT
+from hil.cli.main import main
+from hil.design.gaincheck import check_scenario
 
 SHIPPED_OK = ("seed_circle", "agv_heavy", "triangle3")
 

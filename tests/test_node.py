@@ -10,9 +10,9 @@ import pytest
 import config
 import dbc
 from dbc import MessageKind as K
-from firmware_model import ControllerNode, FaultFlag, NodeState
+from dbc import NodeState, SupervisorCommand
+from firmware_model import ControllerNode, FaultFlag
 from firmware_model.limits import TorqueLimiter
-from firmware_model.state import SupervisorCommand
 
 T = 0.002
 
@@ -58,6 +58,7 @@ class SpyReceiver:
 
     def __init__(self, rx: dbc.Receiver, seen: list[int]) -> None:
         self.rx, self.seen = rx, seen
+        self.robot = rx.robot
 
     def check(self, data: bytes) -> dbc.E2EResult:
         self.seen.append(self.rx.frame_id)
@@ -73,7 +74,8 @@ class SpyReceiver:
 
 def spy_on_decoding(node: ControllerNode, seen: list[int]) -> None:
     """Route every codec access of ``node`` through :class:`SpyReceiver`."""
-    node._rx = {fid: (kind, SpyReceiver(rx, seen)) for fid, (kind, rx) in node._rx.items()}
+    inp = node.inputs
+    inp._rx = {fid: (kind, SpyReceiver(rx, seen)) for fid, (kind, rx) in inp._rx.items()}
 
 
 def tick(node: ControllerNode, frames: list[can.Message], t: float) -> list[can.Message]:
@@ -129,7 +131,7 @@ def test_corrupted_frames_never_reach_the_law(codec: dbc.Codec, scn: config.Scen
     p = Plant(codec)
     node.receive(p.supervisor(SupervisorCommand.RUN), 0.0)
     tick(node, p.frames(0), 0.0)
-    good = node.force.values
+    good = node.inputs.force.values
     frames = p.frames(1, fx=25.0)
     bad = bytearray(frames[1].data)
     bad[3] ^= 0x40  # flip a bit of ForceX
@@ -139,8 +141,8 @@ def test_corrupted_frames_never_reach_the_law(codec: dbc.Codec, scn: config.Scen
     tick(node, frames, T)
     assert node.faults & FaultFlag.E2E_CRC
     assert node.counters.rejected["WRONG_CRC"] == 1
-    assert node.force.values == good  # held, not the corrupted 25 N
-    assert node.force.missed == 1
+    assert node.inputs.force.values == good  # held, not the corrupted 25 N
+    assert node.inputs.force.missed == 1
 
 
 def test_a_stream_held_too_long_ends_in_safe_stop(codec: dbc.Codec, scn: config.Scenario) -> None:

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hil.plant import CooperativePlant, ObjectBody, RobotBody
+from hil.emulator.plant import CooperativePlant, ObjectBody, RobotBody
 
 torque = st.floats(-0.3, 0.3, allow_nan=False)
 

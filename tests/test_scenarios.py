@@ -15,7 +15,7 @@ import pytest
 from helpers import exact
 
 import config
-from hil.runner import RunOptions, RunResult, run_lockstep
+from hil.run.lockstep import RunOptions, RunResult, run_lockstep
 
 
 @pytest.fixture(scope="module")

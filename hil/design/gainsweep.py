@@ -57,7 +57,7 @@ import numpy as np
 import config
 from config import Scenario
 from controller import gains
-from hil.gaincheck import check_scenario
+from hil.design.gaincheck import check_scenario
 
 SWEEPS = ("pvfc", "mu", "g")
 
@@ -292,7 +292,7 @@ def run_point(spec: PointSpec) -> SweepPoint:
     """Check and simulate one point (top-level, so a process pool can run it)."""
     import time
 
-    from hil.runner import RunOptions, run_lockstep
+    from hil.run.lockstep import RunOptions, run_lockstep
 
     scn = config.with_overrides(config.load_file(spec.base), spec.overrides)
     rep = check_scenario(scn)

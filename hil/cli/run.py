@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from hil.cmd_common import EXIT_VERDICT, positive_int
+from hil.cli.common import EXIT_VERDICT, positive_int
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -48,9 +48,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _cmd_run(args: argparse.Namespace) -> int:
     import config
     import dbc
-    from hil.faults import FaultInjector, parse_fault
-    from hil.report import print_summary, progress_bar
-    from hil.runner import RunOptions, run_lockstep
+    from hil.analysis.tables import print_summary, progress_bar
+    from hil.faults.injector import FaultInjector, parse_fault
+    from hil.run.lockstep import RunOptions, run_lockstep
 
     scn = config.load_file(args.scenario)
     if args.fault:
@@ -82,7 +82,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         res.summary["frames_sent"] += inj.frames_sent
         Path(res.files["summary"]).write_text(json.dumps(res.summary, indent=2) + "\n")
     if not args.no_baseline and res.summary["verdict"] != "unstable":
-        from hil.baseline import compare
+        from hil.analysis.baseline import compare
 
         # the ideal continuous-time loop, for "how close does the HIL get"
         res.summary["ideal_continuous"] = compare(scn, res.summary)

@@ -8,14 +8,14 @@ import math
 import sys
 from typing import Any
 
-from hil.busload import (
+from hil.cli.common import EXIT_VERDICT, positive_float
+from hil.design.busload import (
     DEFAULT_BITRATE,
     DEFAULT_LIMIT,
     MAX_CLASSICAL_BITRATE,
     RATE_CHOICE,
     BusLoad,
 )
-from hil.cmd_common import EXIT_VERDICT, positive_float
 
 #: Bit rates below this are not worth analysing for a control loop (bit/s).
 MIN_BITRATE = 10_000
@@ -124,7 +124,7 @@ def _jitter(text: str) -> tuple[str | None, float]:
 def _cmd_busload(args: argparse.Namespace) -> int:
     import config
     import dbc
-    from hil.busload import (
+    from hil.design.busload import (
         busload,
         compare_counts,
         lockstep_frame_counts,

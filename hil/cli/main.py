@@ -16,16 +16,16 @@ from typing import NoReturn
 from config import ConfigError
 from dbc import DbcError
 from firmware_model.errors import NodeError
-from hil.cmd_common import EXIT_USAGE
+from hil.cli.common import EXIT_USAGE
 from hil.errors import HilError
 
 #: One module per subcommand; each has ``register(subparsers)``.
 COMMAND_MODULES = (
-    "hil.cmd_run",
-    "hil.cmd_gains",
-    "hil.cmd_busload",
-    "hil.cmd_daemons",
-    "hil.cmd_campaign",
+    "hil.cli.run",
+    "hil.cli.gains",
+    "hil.cli.busload",
+    "hil.cli.daemons",
+    "hil.cli.campaign",
 )
 
 
@@ -63,7 +63,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("pvfc-hil: interrupted", file=sys.stderr)
         return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -8,7 +8,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from hil.cmd_common import EXIT_VERDICT, positive_int
+from hil.cli.common import EXIT_VERDICT, positive_int
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -58,7 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _cmd_check(args: argparse.Namespace) -> int:
     import config
-    from hil.gaincheck import check_scenario
+    from hil.design.gaincheck import check_scenario
 
     rep = check_scenario(config.load_file(args.scenario))
     if args.json:
@@ -85,7 +85,7 @@ def _print_report(rep: Any) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from controller.gains import Verdict
+    from hil.design.gaincheck import Verdict
 
     c = Console()
     c = Console(width=max(c.width, 104))  # the table needs ≈ 100 columns; narrower terminals wrap
@@ -160,8 +160,8 @@ def _print_report(rep: Any) -> None:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from hil.gainsweep import plot_sweep, run_sweep
-    from hil.report import progress_bar
+    from hil.analysis.tables import progress_bar
+    from hil.design.gainsweep import plot_sweep, run_sweep
 
     with progress_bar(enabled=not args.json, label=f"gain sweep {args.sweep}") as prog:
         pts = run_sweep(args.sweep, args.points, workers=args.workers, progress=prog)

@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from config import Scenario
-from hil.telemetry import Telemetry
+from hil.analysis.telemetry import Telemetry
 
 
 def _shade(ax: plt.Axes, scn: Scenario) -> None:

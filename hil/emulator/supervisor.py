@@ -14,13 +14,9 @@ from __future__ import annotations
 import can
 
 from config import Scenario
-from dbc import Codec, MessageKind
-from firmware_model.state import NodeState, SupervisorCommand
+from dbc import Codec, MessageKind, NodeState, SupervisorCommand
 
 K = MessageKind
-
-#: Status cycles a robot may miss before it counts as silent.
-HEARTBEAT_MISSES = 3
 
 
 class Supervisor:
@@ -37,7 +33,7 @@ class Supervisor:
         self.T_s = scn.timing.T_s
         self._tx = codec.sender(K.SUPERVISOR)
         self.every = max(1, round(codec.cycle_time_s(K.SUPERVISOR) / self.T_s))
-        self.silent_after_s = HEARTBEAT_MISSES * codec.cycle_time_s(K.STATUS)
+        self.silent_after_s = codec.timeout_s(K.STATUS)
         self.command = SupervisorCommand.RUN
         self._started = [False] * self.n
         self.reason: str | None = None

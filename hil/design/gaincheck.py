@@ -13,7 +13,10 @@ from typing import Any
 
 from config import Scenario
 from controller import gains
+from controller.gains import Verdict
 from firmware_model.params import controller_params
+
+__all__ = ["GainReport", "Verdict", "check_scenario", "requirements"]
 
 
 def requirements(scn: Scenario) -> gains.Requirements:
@@ -43,7 +46,7 @@ class GainReport:
         """True when no loop of any robot is unstable or below its margin."""
         return all(r.ok for r in self.robots)
 
-    def verdict(self, loop: str) -> gains.Verdict:
+    def verdict(self, loop: str) -> Verdict:
         """Worst verdict of ``loop`` over the robots."""
         return max((r.loop(loop).verdict for r in self.robots), key=_rank)
 
@@ -58,12 +61,12 @@ class GainReport:
         }
 
 
-def _rank(v: gains.Verdict) -> int:
+def _rank(v: Verdict) -> int:
     return {
-        gains.Verdict.ABSENT: 0,
-        gains.Verdict.STABLE: 1,
-        gains.Verdict.BELOW_MARGIN: 2,
-        gains.Verdict.UNSTABLE: 3,
+        Verdict.ABSENT: 0,
+        Verdict.STABLE: 1,
+        Verdict.BELOW_MARGIN: 2,
+        Verdict.UNSTABLE: 3,
     }[v]
 
 

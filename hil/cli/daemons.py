@@ -15,7 +15,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from hil.cmd_common import EXIT_USAGE, EXIT_VERDICT, positive_float, positive_int
+from hil.cli.common import EXIT_USAGE, EXIT_VERDICT, positive_float, positive_int
 
 
 def _cpu_list(text: str) -> list[int]:
@@ -243,7 +243,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
 def _cmd_plant(args: argparse.Namespace) -> int:
     from dbc import load_file as load_dbc
     from firmware_model.daemon import install_stop_signals
-    from hil.plant_daemon import PlantDaemon, PlantOptions
+    from hil.daemons.plant import PlantDaemon, PlantOptions
 
     scn = _setup(args)
     opts = PlantOptions(
@@ -276,8 +276,8 @@ def _cmd_plant(args: argparse.Namespace) -> int:
 def _cmd_launch(args: argparse.Namespace) -> int:
     import sys
 
-    from hil.launch import EXIT_DAEMON_DIED, run_launch
-    from hil.plant_daemon import merge_run
+    from hil.daemons.launch import EXIT_DAEMON_DIED, run_launch
+    from hil.daemons.merge import merge_run
 
     scn = _setup(args)
     out = _out(args, scn)
@@ -336,7 +336,7 @@ def _cmd_launch(args: argparse.Namespace) -> int:
     summary["launch_wall_time_s"] = info["wall_time_s"]
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if args.plots:
-        from hil.plots import plot_run
+        from hil.analysis.plots import plot_run
 
         plot_run(scn, tel, out)
     if args.json:

@@ -19,7 +19,6 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -29,28 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from hil.errors import HilInitializationError, HilTimeoutError
-
 #: Exit status of ``launch`` when a daemon died (exited non-zero or never got ready).
 EXIT_DAEMON_DIED = 3
-
-#: The python-can-remote server only ever listens here.
-REMOTE_HOST = "127.0.0.1"
-
-#: Virtual channel name served by the python-can-remote server.
-REMOTE_CHANNEL = "pvfc-hil"
-
-
-def free_port(host: str = REMOTE_HOST) -> int:
-    """A TCP port on ``host`` that nothing listens on right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
-
-
-def remote_url(port: int, host: str = REMOTE_HOST) -> str:
-    """The python-can ``remote`` channel of the server on ``host:port``."""
-    return f"ws://{host}:{port}/"
 
 
 @dataclass
@@ -102,45 +81,6 @@ class Daemon:
         except OSError:
             return ""
         return "\n".join(text.strip().splitlines()[-lines:])
-
-
-def start_remote_server(port: int, log_path: Path, timeout_s: float = 15.0) -> Daemon:
-    """The python-can-remote server on ``127.0.0.1:port`` with a virtual bus."""
-    srv = Daemon(
-        "remote-server",
-        [
-            sys.executable,
-            "-m",
-            "can_remote",
-            "--host",
-            REMOTE_HOST,
-            "--port",
-            str(port),
-            "--interface",
-            "virtual",
-            "--channel",
-            REMOTE_CHANNEL,
-        ],
-        log_path,
-    )
-    srv.start()
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if srv.poll() is not None:
-            srv.close()
-            raise HilInitializationError(
-                f"python-can-remote server on port {port} exited: {srv.tail(2)}"
-            )
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-            s.settimeout(0.2)
-            if s.connect_ex((REMOTE_HOST, port)) == 0:
-                return srv
-        time.sleep(0.05)
-    srv.kill()
-    srv.close()
-    raise HilTimeoutError(
-        f"python-can-remote server on port {port}: not listening after {timeout_s} s"
-    )
 
 
 class Launch:
@@ -310,6 +250,8 @@ def run_launch(
 ) -> tuple[int, Launch, dict[str, Any]]:
     """Start the server (optionally), run a :class:`Launch`; returns (status, launch, info)."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    from hil.daemons.remote import free_port, remote_url, start_remote_server
+
     server = None
     info: dict[str, Any] = {}
     if remote_server:
@@ -346,69 +288,3 @@ def run_launch(
             server.close()
     info["wall_time_s"] = time.monotonic() - t0
     return status, launch, info
-
-
-def run_threads(
-    scn: Any,
-    mode: str,
-    out_dir: Path | None,
-    *,
-    channel: str | None = None,
-    controller_opts: dict[str, Any] | None = None,
-    plant_opts: dict[str, Any] | None = None,
-    stop: threading.Event | None = None,
-) -> dict[str, Any]:
-    """Plant and controller daemons as threads of this process on one virtual bus.
-
-    The same daemon code as :func:`run_launch`, without processes or a
-    bridge (tests, quick checks). Returns ``{"plant": report, "r1": …}``; with
-    ``out_dir`` the daemons' files are written and merged (:func:`merge_run`).
-    """
-    from firmware_model.bus import open_bus
-    from firmware_model.daemon import ControllerDaemon, DaemonOptions
-    from hil.bus import unique_virtual_channel
-    from hil.plant_daemon import PlantDaemon, PlantOptions, merge_run
-
-    ch = channel or unique_virtual_channel("pvfc-daemons")
-    stop = stop or threading.Event()
-    buses = []
-    reports: dict[str, Any] = {}
-    errors: list[BaseException] = []
-    try:
-        ctrls = []
-        for i in range(1, scn.n_robots + 1):
-            bus = open_bus("virtual", ch)
-            buses.append(bus)
-            opts = DaemonOptions(mode=mode, out_dir=out_dir, **(controller_opts or {}))
-            ctrls.append(ControllerDaemon(scn, i, bus, opts=opts, stop=stop))
-        pbus = open_bus("virtual", ch)
-        buses.append(pbus)
-        popts = PlantOptions(mode=mode, out_dir=out_dir, **(plant_opts or {}))
-        plant = PlantDaemon(scn, pbus, opts=popts, stop=stop)
-
-        def run(name: str, d: Any) -> None:
-            try:
-                reports[name] = d.run()
-            except BaseException as e:  # reported to the caller below
-                errors.append(e)
-                stop.set()
-
-        threads = [
-            threading.Thread(target=run, args=(f"r{c.robot}", c), name=f"r{c.robot}") for c in ctrls
-        ]
-        for t in threads:
-            t.start()
-        run("plant", plant)
-        if mode == "realtime":
-            stop.set()  # realtime controllers run until stopped
-        for t in threads:
-            t.join()
-    finally:
-        stop.set()
-        for b in buses:
-            b.shutdown()
-    if errors:
-        raise errors[0]
-    if out_dir is not None:
-        reports["summary"], _ = merge_run(scn, out_dir)
-    return reports

@@ -7,137 +7,21 @@
 * orientation error ``|φ − φ_d|`` (RMS) in steady state;
 * energy: drift of the total augmented energy, and its change against the
   external work ``∫ F_eᵀ ẋ_o dt``;
-* the online :class:`InstabilityMonitor` verdict.
+* the verdict of the online instability monitor (:mod:`hil.analysis.monitor`).
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from config import Scenario
-from hil.telemetry import Telemetry
-
-
-def wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
-class InstabilityMonitor:
-    """Detects a sampled-loop instability while the run goes on.
-
-    A diverging ZOH loop under torque limits does not blow up: it turns into
-    a limit cycle that alternates the wheel torques tick by tick, as fast as
-    the rate limit lets them move, and — PVFC being passive only in
-    continuous time — pumps energy into the augmented system. The monitor
-    trips on the first of:
-
-    * RMS tick-to-tick torque change over a sliding window above ``frac`` of
-      the largest change the limits allow (``min(2·limit, rate·T_s)``);
-    * total augmented energy above its start plus the external work by more
-      than ``energy_frac`` of the start (passivity violated);
-    * a non-finite or absurd object state.
-
-    Parameters
-    ----------
-    max_steps : sequence of float
-        Per robot, the largest possible per-tick torque change (N·m).
-    window : int
-        Window length (ticks).
-    frac : float
-        Trip threshold on RMS(Δτ)/max_step.
-    max_speed, max_rate : float
-        Object speed (m/s) and spin (rad/s) that count as divergence.
-    energy_frac : float
-        Trip threshold on the unexplained energy gain, relative to the start.
-    """
-
-    def __init__(
-        self,
-        max_steps: list[float],
-        window: int,
-        frac: float,
-        max_speed: float,
-        max_rate: float = 50.0,
-        energy_frac: float = 0.05,
-    ) -> None:
-        self.max_steps = max_steps
-        self.window = max(window, 2)
-        self.frac = frac
-        self.max_speed = max_speed
-        self.max_rate = max_rate
-        self.energy_frac = energy_frac
-        self._prev: list[tuple[float, float]] | None = None
-        # the start-up transient (torques ramping from zero at the rate limit) is not
-        # an oscillation: the Δτ criterion starts one window into the run
-        self._warmup = self.window
-        self._sq: deque[float] = deque()
-        self._sum = 0.0
-        self._e0: float | None = None
-        self.reason: str | None = None
-        self.tripped_at: float | None = None
-
-    def update(
-        self,
-        t: float,
-        tau: list[tuple[float, float]],
-        u: tuple[float, float, float],
-        energy: float,
-        w_ext: float,
-    ) -> bool:
-        """Feed one tick; returns True once the run is judged unstable."""
-        if self.reason is not None:
-            return True
-        if not all(math.isfinite(x) for x in u) or not math.isfinite(energy):
-            return self.trip(t, "object state or energy is not finite")
-        speed = math.hypot(u[0], u[1])
-        if speed > self.max_speed:
-            return self.trip(t, f"object speed {speed:.3g} m/s exceeds {self.max_speed:.3g} m/s")
-        if abs(u[2]) > self.max_rate:
-            return self.trip(t, f"object spin {u[2]:.3g} rad/s exceeds {self.max_rate:.3g} rad/s")
-        if self._e0 is None:
-            self._e0 = energy
-        gain = energy - self._e0 - w_ext
-        if self._e0 > 0.0 and gain > self.energy_frac * self._e0:
-            return self.trip(
-                t,
-                f"augmented energy rose {gain:.3g} J above start + external work "
-                f"(> {self.energy_frac:.0%} of {self._e0:.3g} J): the sampled loop is not passive",
-            )
-        if self._prev is not None:
-            s = 0.0
-            for (r0, l0), (r1, l1), st in zip(self._prev, tau, self.max_steps, strict=True):
-                s += ((r1 - r0) ** 2 + (l1 - l0) ** 2) / (2.0 * st * st)
-            s /= len(tau)
-            if self._warmup > 0:
-                self._warmup -= 1
-                self._prev = list(tau)
-                return False
-            self._sq.append(s)
-            self._sum += s
-            if len(self._sq) > self.window:
-                self._sum -= self._sq.popleft()
-            if len(self._sq) == self.window:
-                rms = math.sqrt(max(self._sum, 0.0) / self.window)
-                if rms > self.frac:
-                    return self.trip(
-                        t,
-                        f"wheel torques oscillate tick to tick: RMS Δτ = {rms:.2f} × the largest "
-                        f"allowed step over {self.window} ticks (threshold {self.frac})",
-                    )
-        self._prev = list(tau)
-        return False
-
-    def trip(self, t: float, reason: str) -> bool:
-        """Record the first reason the run is unstable."""
-        if self.reason is None:
-            self.reason = reason
-            self.tripped_at = t
-        return True
+from controller.estimation import wrap
+from dbc import STOPPED_STATES, NodeState
+from hil.analysis.telemetry import Telemetry
 
 
 @dataclass(frozen=True)
@@ -249,19 +133,15 @@ def summarize(
     return _finite(out)
 
 
-#: ``R{i}_Status.State`` values of a robot the firmware has stopped
-_STOPPED = {3: "SAFE_STOP", 4: "FAULT"}
-
-
 def _safety_stop(tel: Telemetry) -> dict[str, Any] | None:
     """The first robot to leave RUN for SAFE_STOP or FAULT, and when (or ``None``)."""
     t = tel.col("t_s")
     first: dict[str, Any] | None = None
     for i in range(1, tel.n_robots + 1):
         st = tel.robot_col(i, "state")
-        hit = np.nonzero(np.isin(st, list(_STOPPED)))[0]
+        hit = np.nonzero(np.isin(st, [int(s) for s in STOPPED_STATES]))[0]
         if hit.size and (first is None or t[hit[0]] < first["at_s"]):
-            first = {"robot": i, "state": _STOPPED[int(st[hit[0]])], "at_s": float(t[hit[0]])}
+            first = {"robot": i, "state": NodeState(int(st[hit[0]])).name, "at_s": float(t[hit[0]])}
     return first
 
 

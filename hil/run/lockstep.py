@@ -9,7 +9,7 @@ same seed write byte-identical CAN logs.
 
 The plant's side of a tick (supervisor frame, sensors + SYNC, telemetry,
 instability monitor, integration) is :class:`PlantTicker`, shared with the
-plant daemon (``hil.plant_daemon``), which runs it on a real bus against
+plant daemon (``hil.daemons.plant``), which runs it on a real bus against
 controller daemons in other processes.
 """
 
@@ -28,6 +28,7 @@ import can
 from config import Scenario
 from dbc import Codec, MessageKind
 from dbc import load_file as load_dbc
+from firmware_model.bus import can_filters, drain, open_bus
 from firmware_model.node import ControllerNode
 from firmware_model.scheduler import (
     FixedRateLoop,
@@ -36,17 +37,15 @@ from firmware_model.scheduler import (
     restore_realtime,
 )
 from firmware_model.telemetry import node_row
-from hil.analysis import InstabilityMonitor, summarize
-from hil.bus import drain, open_bus, unique_virtual_channel
-from hil.plant_node import PlantNode
-from hil.recorder import Recorder
-from hil.supervisor import Supervisor
-from hil.telemetry import Telemetry
+from hil.analysis.metrics import summarize
+from hil.analysis.monitor import make_monitor
+from hil.analysis.telemetry import Telemetry
+from hil.emulator.node import PlantNode
+from hil.emulator.supervisor import Supervisor
+from hil.run.bus import unique_virtual_channel
+from hil.run.recorder import Recorder
 
 K = MessageKind
-
-#: Object speeds above this multiple of the nominal β v₀ count as divergence.
-SPEED_BLOWUP_FACTOR = 50.0
 
 
 @dataclass
@@ -113,7 +112,7 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
         buses.append(monitor)
         wrap = opts.bus_wrapper or (lambda _role, b: b)
         plant_bus = wrap(
-            "plant", open_bus(opts.interface, channel, can_filters=_filters(plant.accepted_ids))
+            "plant", open_bus(opts.interface, channel, can_filters=can_filters(plant.accepted_ids))
         )
         buses.append(plant_bus)
         ctrl_buses = []
@@ -187,7 +186,7 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
             "summary": str(out / "summary.json"),
         }
         if opts.plots:
-            from hil.plots import plot_run
+            from hil.analysis.plots import plot_run
 
             res.files.update(plot_run(scn, tel, out))
     return res
@@ -200,7 +199,7 @@ class PlantTicker:
     supervisor's RUN request) and :meth:`sensor_frames` go on the bus; the
     controllers answer; the plant node receives their commands; then
     :meth:`end_tick` records the telemetry row, feeds the
-    :class:`~hil.analysis.InstabilityMonitor` and integrates one period.
+    :class:`~hil.analysis.monitor.InstabilityMonitor` and integrates one period.
     Transport-free: the in-process runner and the plant daemon move the
     frames.
 
@@ -262,54 +261,6 @@ class PlantTicker:
     def summary(self) -> dict[str, Any]:
         """Metrics and verdict of the ticks recorded so far."""
         return summarize(self.scn, self.telemetry, self.monitor.reason, self.monitor.tripped_at)
-
-
-def make_monitor(scn: Scenario) -> InstabilityMonitor:
-    """The online instability monitor of a run of ``scn``."""
-    T = scn.timing.T_s
-    return InstabilityMonitor(
-        [
-            min(2.0 * r.motor.torque_limit_Nm, r.motor.torque_rate_limit_Nm_per_s * T)
-            for r in scn.robots
-        ],
-        window=max(2, round(scn.metrics.unstable_window_s / T)),
-        frac=scn.metrics.unstable_dtau_frac,
-        max_speed=SPEED_BLOWUP_FACTOR * _nominal_speed(scn),
-        max_rate=scn.metrics.unstable_spin_radps,
-        energy_frac=scn.metrics.unstable_energy_frac,
-    )
-
-
-def replay_monitor(scn: Scenario, tel: Telemetry) -> tuple[InstabilityMonitor, int]:
-    """Feed a recorded table (every tick) to a fresh monitor, as the run fed the live one.
-
-    Returns the monitor and the number of rows a run stopping at its trip
-    would have recorded (all rows when it never trips).
-    """
-    mon = make_monitor(scn)
-    n = tel.n_robots
-    t = tel.col("t_s")
-    u = tel.table[:, [tel.index[c] for c in ("vx_o_mps", "vy_o_mps", "omega_o_radps")]]
-    e = tel.col("E_aug_J")
-    w = tel.col("W_ext_J")
-    tr = [tel.robot_col(i + 1, "tau_r_Nm") for i in range(n)]
-    tl = [tel.robot_col(i + 1, "tau_l_Nm") for i in range(n)]
-    for j in range(tel.rows):
-        tau = [(float(tr[i][j]), float(tl[i][j])) for i in range(n)]
-        uj = (float(u[j, 0]), float(u[j, 1]), float(u[j, 2]))
-        if mon.update(float(t[j]), tau, uj, float(e[j]), float(w[j])):
-            return mon, j + 1
-    return mon, tel.rows
-
-
-def _filters(ids: frozenset[int]) -> list[dict[str, Any]]:
-    return [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(ids)]
-
-
-def _nominal_speed(scn: Scenario) -> float:
-    pv = scn.controller.pvfc
-    k0 = 0.5 * pv.flywheel_inertia * pv.flywheel_speed0**2
-    return max(math.sqrt(k0 / pv.E_bar_J) * scn.field.speed, 1e-3)
 
 
 def _row(

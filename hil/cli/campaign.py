@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from hil.cmd_common import EXIT_VERDICT, positive_float, positive_int
+from hil.cli.common import EXIT_VERDICT, positive_float, positive_int
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -62,8 +62,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _cmd(args: argparse.Namespace) -> int:
     import config
-    from hil.campaign import default_matrix, nominal_cases, run_campaign
     from hil.errors import HilInitializationError
+    from hil.faults.campaign import default_matrix, nominal_cases, run_campaign
 
     scn = config.load_file(args.scenario)
     if not args.fault_start < args.duration:

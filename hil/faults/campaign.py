@@ -17,10 +17,10 @@ from typing import Any
 
 import config
 from config import Scenario
+from dbc import NodeState
 from dbc import load_file as load_dbc
-from firmware_model.state import NodeState
-from hil.faults import FaultInjector
-from hil.runner import RunOptions, run_lockstep
+from hil.faults.injector import FaultInjector
+from hil.run.lockstep import RunOptions, run_lockstep
 
 #: A case is "tolerated" if the object stays this close to the contour after the fault (m).
 TOLERATED_RADIAL_M = 0.01

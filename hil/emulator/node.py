@@ -20,21 +20,12 @@ from dataclasses import dataclass, field
 import can
 
 from config import Scenario
-from dbc import Codec, E2EStatus, MessageKind
-from hil.devices import ForceSensor, JointEncoder, MotorDriver, WheelEncoder
+from dbc import Codec, E2EStatus, MessageKind, PlantState, SupervisorCommand
+from hil.emulator.devices import ForceSensor, JointEncoder, MotorDriver, WheelEncoder
+from hil.emulator.plant import CooperativePlant, Joint, ObjectBody, RobotBody
 from hil.errors import HilInitializationError
-from hil.plant import CooperativePlant, Joint, ObjectBody, RobotBody
 
 K = MessageKind
-
-
-class PlantState:
-    """``State`` values of ``PlantStatus``."""
-
-    INIT = 0
-    RUN = 1
-    STOPPED = 2
-    ESTOP = 3
 
 
 def build_plant(scn: Scenario) -> CooperativePlant:
@@ -246,7 +237,7 @@ class PlantNode:
             self.ctrl_state[i] = int(v["State"])
             self.ctrl_status_t[i] = self.tick * self.T_s
             self.ctrl_faults[i] = int(v["FaultFlags"])
-        elif kind is K.SUPERVISOR and int(v["Command"]) == 3:
+        elif kind is K.SUPERVISOR and int(v["Command"]) == SupervisorCommand.ESTOP:
             self.state = PlantState.ESTOP
             for d in self.drivers:
                 d.enabled = False

@@ -1,0 +1,371 @@
+"""A controller node's inputs: frames in, checks, and the SI snapshot its law reads.
+
+:class:`Inputs` owns the node's receivers (its own robot's sensor frames plus
+SYNC, Supervisor and PlantStatus); any other id is counted and dropped
+*before* it reaches the codec. Every accepted frame has passed, in order:
+
+1. E2E (AUTOSAR P11): CRC and alive counter;
+2. the DBC's signal ranges;
+3. the frame's own plausibility gate: the wheel-encoder innovation gate for
+   odometry, the saturation flags and the stuck-sensor check for force, a
+   stale or repeated tick for SYNC.
+
+A failed check latches a :class:`~firmware_model.faults.FaultFlag` in the
+node's :class:`~firmware_model.faults.FaultLatch`; the last good value of a
+stream is held (at most ``max_hold_ticks``) and :meth:`Inputs.snapshot`
+turns the held counts into SI units. Time is always an argument.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import can
+
+from controller import RobotModel, SensorSnapshot
+from dbc import Codec, E2EStatus, MessageKind, Receiver, SupervisorCommand
+from firmware_model.bus import can_filters
+from firmware_model.faults import FaultFlag, FaultLatch
+from firmware_model.params import FirmwareParams
+
+K = MessageKind
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(slots=True)
+class Stream:
+    """Latest valid values of one sensor stream and how long they have been held."""
+
+    pending: dict[str, float] | None = None
+    pending_t: float = 0.0
+    values: dict[str, float] | None = None
+    sample_t: float = 0.0
+    missed: int = 0
+    received: int = 0
+
+    def consume(self) -> bool:
+        """Take the pending value (a new sample: True) or count one more tick held."""
+        if self.pending is not None:
+            self.values, self.sample_t = self.pending, self.pending_t
+            self.pending = None
+            self.missed = 0
+            self.received += 1
+            return True
+        if self.values is not None:
+            self.missed += 1
+        return False
+
+
+@dataclass(slots=True)
+class NodeCounters:
+    """What the node did with frames and ticks (diagnostics; never reset by a state change).
+
+    ``foreign_decoded`` counts frames of *another* robot that reached a decoder
+    of this node: it is measured at the decode, and it must stay 0.
+    """
+
+    accepted: int = 0
+    ignored_foreign: int = 0
+    foreign_decoded: int = 0
+    rejected: Counter[str] = field(default_factory=Counter)
+    ticks: int = 0
+    saturated_ticks: int = 0
+
+
+class Inputs:
+    """Robot ``robot``'s frame intake.
+
+    Parameters
+    ----------
+    codec : Codec
+        The bus contract.
+    robot : int
+        Robot number (1-based).
+    fw : FirmwareParams
+        Calibration, hold budget and gates.
+    model : RobotModel
+        The node's model of its robot (the odometry gate's prediction).
+    delay : int
+        Configured bus delay (samples): which command the gate expects to act.
+    latch : FaultLatch
+        Where failed checks are recorded.
+    heading : callable
+        The robot's current heading estimate (rad), for the gate's force term.
+
+    Attributes
+    ----------
+    on_torque_off : callable or None
+        Called with the time of every PlantStatus that reports this robot's
+        motor driver torque-off (the node decides whether that is a fault).
+    """
+
+    def __init__(
+        self,
+        codec: Codec,
+        robot: int,
+        fw: FirmwareParams,
+        model: RobotModel,
+        delay: int,
+        latch: FaultLatch,
+        heading: Callable[[], float],
+    ) -> None:
+        self.codec = codec
+        self.robot = robot
+        self.fw = fw
+        self.model = model
+        self.latch = latch
+        self._heading = heading
+        self._delay = delay
+        self._rx: dict[int, tuple[MessageKind, Receiver]] = {
+            codec.frame_id(kind, r): (kind, codec.receiver(kind, r))
+            for kind, r in (
+                (K.ODOMETRY, robot),
+                (K.FORCE, robot),
+                (K.SYNC, None),
+                (K.SUPERVISOR, None),
+                (K.PLANT_STATUS, None),
+            )
+        }
+        self.own_cmd_id = codec.frame_id(K.MOTOR_CMD, robot)
+        self.mask_bit = 1 << (robot - 1)
+        self.ticks_max = 1 << codec.signal(K.ODOMETRY, "TicksRight").length
+        # a stream may be held for hold_cycles of its DBC cycle, counted in control ticks
+        per_cycle = max(1, math.ceil(codec.cycle_time_s(K.ODOMETRY) / fw.T_s - 1e-9))
+        self.max_hold_ticks = fw.hold_cycles * per_cycle
+        self.counters = NodeCounters()
+        self.on_torque_off: Callable[[float], None] | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to power-up: no stream, no supervisor, E2E state cleared."""
+        for _, rx in self._rx.values():
+            rx.reset()
+        self.odo = Stream()
+        self.force = Stream()
+        self.supervisor = SupervisorCommand.IDLE
+        self.supervisor_t: float | None = None
+        self.plant_t: float | None = None
+        self.last_sync: int | None = None
+        self._ticks_acc = [0, 0]
+        self._ticks_last: tuple[int, int] | None = None
+        self._wheels = (0.0, 0.0)
+        self._odo_ref: tuple[tuple[int, int], float, float | None, float | None] | None = None
+        # commands sent, newest last (for the odometry gate: which torque acted when)
+        self.cmd_hist: deque[tuple[float, float]] = deque(maxlen=self._delay + 3)
+        self._force_last: tuple[float, float] | None = None
+        self._force_same = 0
+
+    @property
+    def accepted_ids(self) -> frozenset[int]:
+        """Frame ids this node listens to (its own robot's, plus the global ones)."""
+        return frozenset(self._rx) | {self.own_cmd_id}
+
+    @property
+    def can_filters(self) -> list[dict[str, int | bool]]:
+        """python-can acceptance filters for :attr:`accepted_ids`."""
+        return can_filters(self.accepted_ids)
+
+    # ------------------------------------------------------------ frames
+    def receive(self, msg: can.Message, now: float) -> int | None:
+        """Check and store one received frame at time ``now`` (s).
+
+        Returns the SYNC tick when the frame is a valid SYNC (the lockstep
+        trigger), else ``None``. Frames of other robots are dropped unread.
+        """
+        entry = self._rx.get(msg.arbitration_id)
+        if entry is None or msg.is_extended_id:
+            if msg.arbitration_id == self.own_cmd_id and not msg.is_extended_id:
+                # our own command id sent by someone else: masquerade (panda's relay check)
+                self.latch.raise_(FaultFlag.SPOOFED_COMMAND, now)
+                self.counters.rejected["spoofed"] += 1
+            else:
+                self.counters.ignored_foreign += 1
+            return None
+        kind, rx = entry
+        if rx.robot is not None and rx.robot != self.robot:
+            self.counters.foreign_decoded += 1
+        res = rx.check(msg.data)
+        if not res.ok:
+            st = res.status
+            self.counters.rejected[st.value] += 1
+            if st in (E2EStatus.WRONG_CRC, E2EStatus.WRONG_LENGTH):
+                self.latch.raise_(FaultFlag.E2E_CRC, now)
+            else:
+                self.latch.raise_(FaultFlag.E2E_SEQUENCE, now)
+            return None
+        values = rx.decode(msg.data)
+        if self.codec.range_violation(kind, values) is not None:
+            self.counters.rejected["range"] += 1
+            self.latch.raise_(FaultFlag.RANGE, now)
+            return None
+        self.counters.accepted += 1
+        if kind is K.ODOMETRY:
+            if not self._odometry_plausible(values, now):
+                self.counters.rejected["implausible_odometry"] += 1
+                self.latch.raise_(FaultFlag.IMPLAUSIBLE, now)
+                return None
+            self.odo.pending, self.odo.pending_t = values, now
+        elif kind is K.FORCE:
+            if values["SatX"] or values["SatY"]:
+                # a clipped reading is not the force: hold the last good one
+                self.counters.rejected["saturated_force"] += 1
+                self.latch.raise_(FaultFlag.SENSOR_SATURATED, now)
+                return None
+            if self._force_stuck(values):
+                self.counters.rejected["stuck_force"] += 1
+                self.latch.raise_(FaultFlag.IMPLAUSIBLE, now)
+                return None
+            self.force.pending, self.force.pending_t = values, now
+        elif kind is K.SYNC:
+            tick = int(values["Tick"])
+            if self.last_sync is not None and tick <= self.last_sync:
+                # an old or repeated tick (late, reordered): answering it would
+                # put a stale command on the bus
+                self.counters.rejected["stale_sync"] += 1
+                self.latch.raise_(FaultFlag.E2E_SEQUENCE, now)
+                return None
+            self.last_sync = tick
+            return tick
+        elif kind is K.SUPERVISOR:
+            if int(values["TargetMask"]) & self.mask_bit:
+                self.supervisor = SupervisorCommand(int(values["Command"]))
+                self.supervisor_t = now
+        elif kind is K.PLANT_STATUS:
+            self.plant_t = now
+            if int(values["TorqueOffMask"]) & self.mask_bit and self.on_torque_off is not None:
+                self.on_torque_off(now)
+        return None
+
+    # ------------------------------------------------------ plausibility
+    def _odometry_plausible(self, v: dict[str, float], now: float) -> bool:
+        """Innovation gate on the wheel speeds a new odometry frame implies.
+
+        The robot's own model predicts how its wheel speeds change under the
+        torques this node commanded (``bus_delay_samples`` ago) and the force
+        it measures: ``ζ̇ = H⁻¹(Bτ − f − Jᵀλ)``. A frame whose implied
+        wheel-rim speeds (counts since the last accepted frame over the time
+        between them) miss that prediction by more than ``odometry_gate · T_s`` is
+        rejected like a bad CRC: a frozen encoder behind a working E2E layer
+        (the robot "stops dead") or a jump. A robot at rest with a frozen
+        encoder is indistinguishable from a healthy one — and harmless.
+        """
+        ref = self._odo_ref
+        cur = (int(v["TicksRight"]), int(v["TicksLeft"]))
+        if ref is None:
+            self._odo_ref = (cur, now, None, None)  # speeds unknown until the second frame
+            return True
+        c0, t0, vr0, vl0 = ref
+        dt = now - t0
+        if dt <= 0.0:
+            return True  # a second frame in the same tick: E2E judges it
+        half = self.ticks_max >> 1
+        k = TWO_PI * self.model.wheel_radius / self.fw.wheel_counts_per_rev
+        vr = ((cur[0] - c0[0] + half) % self.ticks_max - half) * k / dt
+        vl = ((cur[1] - c0[1] + half) % self.ticks_max - half) * k / dt
+        if vr0 is not None and vl0 is not None:
+            pred = self._predicted_rim_accel(vr0, vl0)
+            # one frame period's worth of unexplained acceleration — not Δt: after a
+            # rejection Δt grows, and a frozen encoder must keep failing
+            gate = self.fw.odometry_gate * self.fw.T_s
+            lo_r = vr0 + min(a for a, _ in pred) * dt - gate
+            hi_r = vr0 + max(a for a, _ in pred) * dt + gate
+            lo_l = vl0 + min(a for _, a in pred) * dt - gate
+            hi_l = vl0 + max(a for _, a in pred) * dt + gate
+            if not (lo_r <= vr <= hi_r and lo_l <= vl <= hi_l):
+                return False
+        self._odo_ref = (cur, now, vr, vl)
+        return True
+
+    def _predicted_rim_accel(self, vr: float, vl: float) -> list[tuple[float, float]]:
+        """Wheel-rim accelerations (m/s²) the model predicts at rim speeds (vr, vl).
+
+        One prediction per command that may have acted over the last interval:
+        the one sent ``bus_delay_samples`` + 1 ticks ago, and — because a real
+        loop's delay is not exact (realtime: one to three samples) — its
+        neighbours one tick newer and two ticks older. The gate accepts a frame
+        anywhere between them, so only motion no candidate explains is rejected.
+        """
+        m = self.model
+        hist = self.cmd_hist
+        d = self._delay
+        n = len(hist)
+        taus = [hist[n - j] for j in (d, d + 1, d + 2, d + 3) if 1 <= j <= n] or [(0.0, 0.0)]
+        b = m.half_track
+        v, w = 0.5 * (vr + vl), 0.5 * (vr - vl) / b
+        th = self._heading()
+        fv = self.force.values
+        if fv is not None:
+            c, s = math.cos(th), math.sin(th)
+            fx, fy = float(fv["ForceX"]), float(fv["ForceY"])
+            lx, ly = -(c * fx - s * fy), -(s * fx + c * fy)
+        else:
+            lx = ly = 0.0
+        out = []
+        for tr, tl in taus:
+            vd, wd = m.acceleration(v, w, th, tr, tl, lx, ly)
+            out.append((vd + b * wd, vd - b * wd))
+        return out
+
+    def _force_stuck(self, v: dict[str, float]) -> bool:
+        """Bit-identical readings from a noisy sensor, ``stuck_frames`` in a row."""
+        if not self.fw.force_noise_exceeds_resolution:
+            return False
+        key = (v["ForceX"], v["ForceY"])
+        if key == self._force_last:
+            self._force_same += 1
+        else:
+            self._force_last, self._force_same = key, 1
+        return self._force_same >= self.fw.stuck_frames
+
+    # ------------------------------------------------------------- tick
+    def snapshot(self, t: float) -> SensorSnapshot | None:
+        """The held streams at control time ``t`` in SI units (``None`` before both started).
+
+        Consumes the values received since the last tick and counts a tick
+        held for each stream that brought none.
+        """
+        odo, force = self.odo, self.force
+        if odo.consume():
+            self._wheels = self._wheel_angles(odo.values)  # type: ignore[arg-type]
+        force.consume()
+        ov, fv = odo.values, force.values
+        if ov is None or fv is None:
+            return None
+        psi = (int(ov["JointCounts"]) * TWO_PI / self.fw.joint_counts_per_rev + math.pi) % TWO_PI
+        return SensorSnapshot(
+            t=t,
+            odo_t=odo.sample_t,
+            wheel_right=self._wheels[0],
+            wheel_left=self._wheels[1],
+            joint_angle=psi - math.pi,
+            force_x=float(fv["ForceX"]),
+            force_y=float(fv["ForceY"]),
+        )
+
+    def stream_timeouts(self) -> FaultFlag:
+        """The sensor streams held longer than their budget, as fault flags."""
+        out = FaultFlag.NONE
+        if self.odo.missed > self.max_hold_ticks:
+            out |= FaultFlag.ODOMETRY_TIMEOUT
+        if self.force.missed > self.max_hold_ticks:
+            out |= FaultFlag.FORCE_TIMEOUT
+        return out
+
+    @property
+    def odometry_fresh(self) -> bool:
+        """Odometry within its hold budget (SAFE_STOP damping needs a real wheel speed)."""
+        return self.odo.missed <= self.max_hold_ticks
+
+    def _wheel_angles(self, v: dict[str, float]) -> tuple[float, float]:
+        cur = (int(v["TicksRight"]), int(v["TicksLeft"]))
+        if self._ticks_last is not None:
+            half = self.ticks_max >> 1
+            for j in (0, 1):
+                d = (cur[j] - self._ticks_last[j] + half) % self.ticks_max - half
+                self._ticks_acc[j] += d
+        self._ticks_last = cur
+        k = TWO_PI / self.fw.wheel_counts_per_rev
+        return self._ticks_acc[0] * k, self._ticks_acc[1] * k

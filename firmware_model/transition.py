@@ -1,0 +1,108 @@
+"""The node's state machine as one pure function: ``(state, events) → (state, actions)``.
+
+::
+
+    INIT ──sensors valid──▶ READY ──Supervisor RUN──▶ RUN
+      ▲                       │                        │ stopping fault, Supervisor STOP
+      │ RESET                 │ stopping fault         ▼
+      └──────────────── FAULT ◀──── fatal fault ── SAFE_STOP (τ = −c ω)
+
+* a *fatal* fault (non-finite law output, a spoofed command id, ESTOP)
+  ends in FAULT from any state; FAULT is left only by a supervisor RESET
+  when ``fault_latching`` (else at once, to INIT);
+* a *stopping* fault (a stream, supervisor or plant timeout, our motor
+  driver cut torque) takes RUN to SAFE_STOP and READY back to INIT;
+* RESET from SAFE_STOP or FAULT clears every latched fault and goes to INIT;
+* READY → RUN needs Supervisor RUN, and after an unexpected restart a RESET
+  first (``require_reset``: the odometry origin is gone).
+
+No clock, no I/O: ``tests/test_transition.py`` checks it as a table.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from dbc import NodeState, SupervisorCommand
+from firmware_model.faults import FATAL, STOPPING, FaultFlag
+
+
+class Events(NamedTuple):
+    """What the node knows at the start of a tick.
+
+    Attributes
+    ----------
+    supervisor : SupervisorCommand
+        The last valid Supervisor command addressed to this robot.
+    faults : FaultFlag
+        Latched faults.
+    sensors_valid : bool
+        Both sensor streams have delivered a value.
+    require_reset : bool
+        An unexpected restart happened: RUN only after a RESET.
+    """
+
+    supervisor: SupervisorCommand
+    faults: FaultFlag
+    sensors_valid: bool
+    require_reset: bool = False
+
+
+class Actions(NamedTuple):
+    """What the node must do besides changing state.
+
+    Attributes
+    ----------
+    raise_faults : FaultFlag
+        Flags to latch now (ESTOP requested by the supervisor).
+    clear_faults : bool
+        Forget every latched fault and the restart requirement; reset the
+        command limiter (a RESET).
+    clear_require_reset : bool
+        A RESET was seen: the restart requirement is met.
+    entered_run : bool
+        The node entered RUN on this tick.
+    """
+
+    raise_faults: FaultFlag = FaultFlag.NONE
+    clear_faults: bool = False
+    clear_require_reset: bool = False
+    entered_run: bool = False
+
+
+def transition(
+    state: NodeState, ev: Events, *, fault_latching: bool = True
+) -> tuple[NodeState, Actions]:
+    """The next state of a node in ``state`` given ``ev``, and the actions it implies."""
+    sup = ev.supervisor
+    faults = ev.faults
+    raise_faults = FaultFlag.NONE
+    if sup is SupervisorCommand.ESTOP:
+        raise_faults = FaultFlag.ESTOP
+        faults |= FaultFlag.ESTOP
+    st = state
+    clear = sup is SupervisorCommand.RESET and st in (NodeState.FAULT, NodeState.SAFE_STOP)
+    if clear:
+        faults = FaultFlag.NONE
+        st = NodeState.INIT
+    require_reset = ev.require_reset and sup is not SupervisorCommand.RESET
+    stop = bool(faults & STOPPING)
+    if faults & FATAL:
+        st = NodeState.FAULT
+    elif st is NodeState.FAULT:
+        if not fault_latching:
+            st = NodeState.INIT
+    elif stop and st in (NodeState.RUN, NodeState.READY):
+        st = NodeState.SAFE_STOP if st is NodeState.RUN else NodeState.INIT
+    elif st is NodeState.RUN and sup is SupervisorCommand.STOP:
+        st = NodeState.SAFE_STOP
+    if st is NodeState.INIT and ev.sensors_valid and not stop:
+        st = NodeState.READY
+    if st is NodeState.READY and sup is SupervisorCommand.RUN and not require_reset:
+        st = NodeState.RUN
+    return st, Actions(
+        raise_faults=raise_faults,
+        clear_faults=clear,
+        clear_require_reset=sup is SupervisorCommand.RESET,
+        entered_run=st is NodeState.RUN and state is not NodeState.RUN,
+    )

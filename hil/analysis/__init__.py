@@ -1,0 +1,2 @@
+"""What a run means: telemetry table, instability monitor, metrics and verdict, ideal baseline,
+figures and console tables."""

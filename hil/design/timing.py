@@ -1,0 +1,250 @@
+"""CAN frame timing: worst-case frame lengths and the response-time analysis of a bus.
+
+* **Utilization** — every frame costs its worst-case length ``C`` (with the
+  largest possible number of stuff bits) once per period; their sum over the
+  periods must stay well below 1.
+* **Response times** — CAN arbitrates by id, non-preemptively: a frame waits
+  for one lower-priority frame already on the wire (blocking), for every
+  higher-priority frame queued meanwhile (interference), and possibly for
+  earlier instances of itself. :func:`analyse` implements the *revised*
+  response-time analysis of Davis, Burns, Bril & Lukkien (2007),
+  "Controller Area Network (CAN) schedulability analysis: Refuted, revisited
+  and revised", Real-Time Systems 35:239–272, for frames with constrained
+  deadlines (D ≤ T) and queuing jitter J:
+
+  .. code-block:: text
+
+      C_m     = (g + 8 s_m + 13 + ⌊(g + 8 s_m − 1)/4⌋) τ_bit     worst-case stuffing
+              = (55 + 10 s_m) τ_bit                                 g = 34, 11-bit ids
+      B_m     = max_{k ∈ lp(m)} C_k                                  (0 for the lowest priority)
+      t_m     = B_m + Σ_{k ∈ hep(m)} ⌈(t_m + J_k)/T_k⌉ C_k           busy period, from t_m = C_m
+      Q_m     = ⌈(t_m + J_m)/T_m⌉                                    instances in the busy period
+      w_m(q)  = B_m + q C_m + Σ_{k ∈ hp(m)} ⌈(w_m(q) + J_k + τ_bit)/T_k⌉ C_k
+      R_m(q)  = J_m + w_m(q) − q T_m + C_m,    R_m = max_{0 ≤ q < Q_m} R_m(q)
+
+  The original (1994) analysis stops at q = 0; the revised one checks every
+  instance of the level-m busy period: without preemption, a frame that is
+  still on the wire at the end of its period pushes the next instance of
+  itself, and that later instance can be the one that waits longest.
+
+All time arithmetic is exact (rationals scaled to integers), so a frame
+whose response time equals its deadline is reported schedulable, not off by
+a rounding error. The frame set of a scenario is :mod:`hil.design.busload`'s.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from fractions import Fraction
+
+from dbc import MessageKind
+
+#: Arbitration field length g of the stuffing formula (bits before the data
+#: field that are subject to stuffing, plus the CRC).
+_G_STANDARD = 34
+_G_EXTENDED = 54
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """One periodic (or sporadic, minimum inter-arrival ``period_s``) CAN frame.
+
+    Attributes
+    ----------
+    name : str
+        Message name.
+    priority : tuple of int
+        Arbitration order, lower wins: ``(frame id, 0)`` for frames of the DBC;
+        frames extrapolated beyond the DBC's robots sort right after the last
+        robot's frame of their kind, ``(id of R{max}, r − max)``.
+    dlc : int
+        Data bytes (0..8).
+    period_s : Fraction
+        Period or minimum inter-arrival time (s), > 0.
+    jitter_s : Fraction
+        Queuing jitter J (s), ≥ 0.
+    deadline_s : Fraction or None
+        Deadline D (s), ``None`` = the period (constrained: D ≤ T).
+    extended_id : bool
+        29-bit identifier (longer arbitration field).
+    frame_id : int or None
+        CAN id; ``None`` for a frame extrapolated beyond the DBC.
+    kind : MessageKind or None
+        Message kind (scenario frames).
+    robot : int or None
+        Robot number for per-robot kinds.
+    every_ticks : int or None
+        Lockstep schedule: sent at ticks 0, every, 2·every, …; ``None`` if a
+        lockstep run does not send it.
+    """
+
+    name: str
+    priority: tuple[int, int]
+    dlc: int
+    period_s: Fraction
+    jitter_s: Fraction = Fraction(0)
+    deadline_s: Fraction | None = None
+    extended_id: bool = False
+    frame_id: int | None = None
+    kind: MessageKind | None = None
+    robot: int | None = None
+    every_ticks: int | None = None
+
+    @property
+    def deadline(self) -> Fraction:
+        """D (s): the explicit deadline or the period."""
+        return self.period_s if self.deadline_s is None else self.deadline_s
+
+    @property
+    def in_lockstep(self) -> bool:
+        """Whether a lockstep run sends this frame."""
+        return self.every_ticks is not None
+
+
+def frame_bits(dlc: int, *, extended_id: bool = False) -> int:
+    """Worst-case length of a data frame in bit times, interframe space included.
+
+    ``C = g + 8 s + 13 + ⌊(g + 8 s − 1)/4⌋`` with ``g = 34`` (11-bit id) or ``54``
+    (29-bit id) and ``s`` data bytes; for 11-bit ids this is ``55 + 10 s``.
+
+    Raises
+    ------
+    ValueError
+        If ``dlc`` is not 0..8 (classical CAN).
+    """
+    if isinstance(dlc, bool) or not isinstance(dlc, int) or not 0 <= dlc <= 8:
+        raise ValueError(f"dlc = {dlc!r} is outside [0, 8] bytes (classical CAN)")
+    g = _G_EXTENDED if extended_id else _G_STANDARD
+    return g + 8 * dlc + 13 + (g + 8 * dlc - 1) // 4
+
+
+@dataclass(frozen=True, slots=True)
+class FrameResult:
+    """Response-time analysis of one frame (times in s, exact).
+
+    Attributes
+    ----------
+    frame : Frame
+        The frame.
+    C_s, B_s : Fraction
+        Worst-case transmission time and blocking.
+    busy_s : Fraction or None
+        Length of the level-m busy period (``None``: unbounded).
+    instances : int
+        Q_m, the instances of the frame in the busy period (0 if unbounded).
+    worst_instance : int
+        The q that gives the worst response time.
+    R_s : Fraction or None
+        Worst-case response time (``None``: unbounded, the bus is overloaded at this
+        priority level).
+    """
+
+    frame: Frame
+    C_s: Fraction
+    B_s: Fraction
+    busy_s: Fraction | None
+    instances: int
+    worst_instance: int
+    R_s: Fraction | None
+
+    @property
+    def schedulable(self) -> bool:
+        """``R ≤ D``."""
+        return self.R_s is not None and self.R_s <= self.frame.deadline
+
+
+def utilization(frames: Sequence[Frame], bitrate: int) -> Fraction:
+    """Worst-case bus utilization ``Σ C_m / T_m`` (fraction of the bus)."""
+    return sum(
+        (Fraction(frame_bits(f.dlc, extended_id=f.extended_id)) / (f.period_s * bitrate))
+        for f in frames
+    ) or Fraction(0)
+
+
+def _ceil_div(a: int, b: int) -> int:
+    return -(-a // b)
+
+
+def analyse(frames: Sequence[Frame], bitrate: int) -> list[FrameResult]:
+    """Worst-case response time of every frame (Davis et al. 2007, revised analysis).
+
+    Parameters
+    ----------
+    frames : sequence of Frame
+        The whole bus: every frame any node sends. Priorities must be unique.
+    bitrate : int
+        Bus bit rate (bit/s).
+
+    Returns
+    -------
+    list of FrameResult
+        In priority order (highest first).
+
+    Raises
+    ------
+    ValueError
+        Two frames share a priority, or a period is not > 0, a jitter < 0, or a deadline
+        not in (0, period].
+    """
+    if bitrate <= 0:
+        raise ValueError(f"bitrate = {bitrate} bit/s must be > 0")
+    order = sorted(frames, key=lambda f: f.priority)
+    for a, b in itertools.pairwise(order):
+        if a.priority == b.priority:
+            raise ValueError(f"{a.name} and {b.name} share priority {a.priority}")
+    for f in order:
+        if not f.period_s > 0:
+            raise ValueError(f"{f.name}.period_s = {f.period_s} s must be > 0")
+        if f.jitter_s < 0:
+            raise ValueError(f"{f.name}.jitter_s = {f.jitter_s} s must be >= 0")
+        if not 0 < f.deadline <= f.period_s:
+            raise ValueError(
+                f"{f.name}.deadline_s = {f.deadline} s must be in (0, {f.period_s}] "
+                "(constrained deadlines)"
+            )
+    # exact integer time base: `scale` ticks per bit time
+    in_bits = [(f.period_s * bitrate, f.jitter_s * bitrate) for f in order]
+    scale = 1
+    for period_bits, jitter_bits in in_bits:
+        scale = math.lcm(scale, period_bits.denominator, jitter_bits.denominator)
+    tau = scale
+    C = [frame_bits(f.dlc, extended_id=f.extended_id) * scale for f in order]
+    T = [int(t * scale) for t, _ in in_bits]
+    J = [int(j * scale) for _, j in in_bits]
+    to_s = Fraction(1, scale * bitrate)
+
+    results = []
+    u_hep = Fraction(0)
+    for m in range(len(order)):
+        Cm, Tm, Jm = C[m], T[m], J[m]
+        B = max(C[m + 1 :], default=0)
+        u_hep += Fraction(Cm, Tm)
+        if u_hep > 1 or (u_hep == 1 and B > 0):
+            results.append(FrameResult(order[m], Cm * to_s, B * to_s, None, 0, 0, None))
+            continue
+        # level-m busy period
+        t = Cm
+        while True:
+            t_next = B + sum(_ceil_div(t + J[k], T[k]) * C[k] for k in range(m + 1))
+            if t_next == t:
+                break
+            t = t_next
+        Q = _ceil_div(t + Jm, Tm)
+        worst, worst_q = -1, 0
+        for q in range(Q):
+            w = B + q * Cm
+            while True:
+                w_next = B + q * Cm + sum(_ceil_div(w + J[k] + tau, T[k]) * C[k] for k in range(m))
+                if w_next == w:
+                    break
+                w = w_next
+            r = Jm + w - q * Tm + Cm
+            if r > worst:
+                worst, worst_q = r, q
+        results.append(
+            FrameResult(order[m], Cm * to_s, B * to_s, t * to_s, Q, worst_q, worst * to_s)
+        )
+    return results
