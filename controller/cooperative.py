@@ -71,6 +71,13 @@ class OrientationTask:
     cx: float = 0.0
     cy: float = 0.0
 
+    def target(self, x_o: float, y_o: float) -> float:
+        """φ_d (rad) with the object centre at (x_o, y_o) (m): the task's definition,
+        used by the law and by the analysis that judges it."""
+        if self.mode == "radial":
+            return math.atan2(y_o - self.cy, x_o - self.cx)
+        return self.phi
+
 
 @dataclass(frozen=True, slots=True)
 class CooperativeParams:
@@ -219,15 +226,15 @@ class RobotController:
 
         # step 6: orientation as an internal torque pair
         o = p.orientation
+        phi_d = o.target(est.x_o, est.y_o)
         if o.mode == "radial":
             dx, dy = est.x_o - o.cx, est.y_o - o.cy
-            phi_d = math.atan2(dy, dx)
             rho2 = dx * dx + dy * dy
             # φ̇_d along the desired motion β V (seeds eq. 69); φ̈_d = 0 (exact on the contour)
             beta = math.sqrt(max(k, 0.0) / p.E_bar)
             phi_d_dot = beta * (dx * Vy - dy * Vx) / rho2 if rho2 > 1e-12 else 0.0
         else:
-            phi_d, phi_d_dot = o.phi, 0.0
+            phi_d_dot = 0.0
         a_phi = o.K_v * (phi_d_dot - est.phi_dot) + o.K_p * wrap(phi_d - est.phi)
         cphi, sphi = math.cos(est.phi), math.sin(est.phi)
         rx = cphi * p.obj.sx - sphi * p.obj.sy

@@ -132,11 +132,6 @@ class Odometry:
         self._psi = psi
         self.psi = psi
 
-    @property
-    def sample_time(self) -> float:
-        """Time of the last sample (s)."""
-        return self._t
-
     def at(self, t: float) -> tuple[float, float, float, float]:
         """Predicted ``(x, y, θ, ψ)`` at ``t`` from the last sample and its velocities."""
         dt = t - self._t

@@ -200,7 +200,3 @@ class FlywheelPVFC:
             a * (wy * Wq - Wy * wq) + g * (Wy * Pq - Py * Wq),
             a * (wF * Wq - WF * wq) + g * (WF * Pq - PF * Wq),
         )
-
-    def convergence_rate(self, k: float) -> float:
-        """Local decay rate ``λ = 2γβĒ`` (1/s) at augmented energy ``k`` (J)."""
-        return 2.0 * self.gamma * math.sqrt(k / self.E_bar) * self.E_bar

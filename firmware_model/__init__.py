@@ -4,12 +4,7 @@ Inputs checked (E2E counter/CRC, timeouts, ranges) → the cooperative law of
 ``controller/`` once per tick → limits → encoded command and status frames.
 """
 
-from firmware_model.errors import (
-    NodeError,
-    NodeInitializationError,
-    NodeOperationError,
-    NodeTimeoutError,
-)
+from firmware_model.errors import NodeError, NodeInitializationError
 from firmware_model.faults import FaultFlag
 from firmware_model.node import ControllerNode
 
@@ -18,6 +13,4 @@ __all__ = [
     "FaultFlag",
     "NodeError",
     "NodeInitializationError",
-    "NodeOperationError",
-    "NodeTimeoutError",
 ]

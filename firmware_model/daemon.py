@@ -37,14 +37,9 @@ writes its per-tick telemetry (``r{i}_telemetry.npy``) and a JSON report.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
-import os
-import signal
 import threading
-import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -55,24 +50,15 @@ from config import Scenario
 from dbc import Codec, MessageKind, NodeState
 from dbc import load_file as load_dbc
 from firmware_model.bus import BusPort
+from firmware_model.daemon_base import DaemonBase, DaemonOptions, write_json
 from firmware_model.errors import NodeInitializationError
 from firmware_model.faults import FaultFlag
 from firmware_model.node import ControllerNode
-from firmware_model.scheduler import (
-    Clock,
-    FixedRateLoop,
-    RealtimeSetup,
-    Sleep,
-    Tick,
-    configure_realtime,
-    restore_realtime,
-)
+from firmware_model.scheduler import Tick
 from firmware_model.telemetry import FILE_COLUMNS, NodeTelemetry
 
 K = MessageKind
 log = logging.getLogger(__name__)
-
-MODES = ("lockstep", "realtime")
 
 #: A frame timestamp further than this from the wall clock is not on the wall
 #: clock (e.g. simulated time): no latency sample is taken from it.
@@ -80,79 +66,41 @@ LATENCY_PLAUSIBLE_S = 1.0
 
 
 @dataclass
-class DaemonOptions:
-    """How a controller daemon runs (what it runs is the scenario).
+class ControllerOptions(DaemonOptions):
+    """How a controller daemon runs (:class:`~firmware_model.daemon_base.DaemonOptions`, plus).
 
     Attributes
     ----------
-    mode : str
-        ``"lockstep"`` or ``"realtime"``.
-    out_dir : Path, optional
-        Where the CAN log (``r{i}.blf``), telemetry and report go; ``None``
-        writes nothing.
     duration_s : float, optional
         Lockstep: run length in simulated time (default: the scenario's).
         Realtime: wall time from the first tick (default: until stopped).
     plant_timeout_s : float
         Silence of the plant (no SYNC/PlantStatus) that counts as a fault (s).
-    poll_s : float
-        Longest blocking receive (s): bounds the reaction to a stop request.
     phase : float
         Realtime: deadlines ``phase · T_s`` after the plant's SYNCs arrive, in [0, 1).
     lock_syncs : int
         Realtime: SYNCs observed to find the plant's grid (the earliest arrival).
-    rt_priority : int, optional
-        Realtime: SCHED_FIFO priority (0/None: default policy).
-    cpus : list of int, optional
-        Realtime: CPU affinity.
-    spin_s : float
-        Realtime: poll the clock for the last ``spin_s`` before each deadline.
-    ready_file : Path, optional
-        Written (with the process id) once the daemon listens on the bus.
     """
 
-    mode: str = "lockstep"
-    out_dir: Path | None = None
     duration_s: float | None = None
     plant_timeout_s: float = 0.5
-    poll_s: float = 0.05
     phase: float = 0.25
     lock_syncs: int = 20
-    rt_priority: int | None = None
-    cpus: list[int] | None = None
-    spin_s: float = 0.0
-    ready_file: Path | None = None
-    clock: Clock = time.monotonic
-    wall: Clock = time.time
-    sleep: Sleep = time.sleep
 
     def check(self) -> None:
         """Raise :class:`NodeInitializationError` naming a bad option."""
-        if self.mode not in MODES:
-            raise NodeInitializationError(f"--mode {self.mode!r}: must be one of {MODES}")
+        super().check()
         if self.duration_s is not None and not self.duration_s > 0:
             raise NodeInitializationError(f"--duration {self.duration_s}: must be > 0 s")
         if not self.plant_timeout_s > 0:
             raise NodeInitializationError(f"--plant-timeout {self.plant_timeout_s}: must be > 0 s")
         if not 0.0 <= self.phase < 1.0:
             raise NodeInitializationError(f"--phase {self.phase}: must be in [0, 1)")
+        if self.lock_syncs < 1:
+            raise NodeInitializationError(f"lock_syncs = {self.lock_syncs}: must be >= 1")
 
 
-def install_stop_signals(stop: threading.Event) -> Callable[[], None]:
-    """SIGINT and SIGTERM set ``stop`` (main thread only); returns a function that
-    restores the previous handlers."""
-    old = {
-        s: signal.signal(s, lambda _sig, _frm: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)
-    }
-
-    def restore() -> None:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-    return restore
-
-
-class ControllerDaemon:
+class ControllerDaemon(DaemonBase):
     """Robot ``robot``'s controller on ``bus`` until the run ends or ``stop`` is set.
 
     Parameters
@@ -165,7 +113,7 @@ class ControllerDaemon:
         An open bus (the caller shuts it down).
     codec : Codec, optional
         The bus contract (default: the shipped DBC).
-    opts : DaemonOptions, optional
+    opts : ControllerOptions, optional
         How to run.
     stop : threading.Event, optional
         Set it to end the run cleanly (signal handlers do).
@@ -178,38 +126,35 @@ class ControllerDaemon:
         bus: can.BusABC,
         *,
         codec: Codec | None = None,
-        opts: DaemonOptions | None = None,
+        opts: ControllerOptions | None = None,
         stop: threading.Event | None = None,
     ) -> None:
-        self.opts = opts = opts or DaemonOptions()
-        opts.check()
+        self.opts: ControllerOptions = opts or ControllerOptions()
+        super().__init__(f"r{robot}", self.opts, stop)
         self.codec = codec = codec or load_dbc()
         self.scn = scn
         self.node = ControllerNode(scn, robot, codec)
         self.robot = robot
         self.bus = bus
-        self.stop = stop or threading.Event()
         self.T_s = scn.timing.T_s
-        self._sync_id = codec.frame_id(K.SYNC)
         self._plant_status_id = codec.frame_id(K.PLANT_STATUS)
         self._odo_id = codec.frame_id(K.ODOMETRY, robot)
         self.telemetry = NodeTelemetry(round(scn.duration_s / self.T_s) + 1)
-        self.loop: FixedRateLoop | None = None
         self.plant_timeouts = 0
-        self.end_reason = "running"
-        self.realtime_setup: dict[str, list[str]] | None = None
-        self._rt: RealtimeSetup | None = None  # given back at the end (threads, tests)
         self.phase_lock: dict[str, float] | None = None
-        self.wall_s = 0.0
+        self._t_end = 0.0  # node time of the shutdown frames
+        self._t0 = 0.0
         self._writer: can.Listener | None = None
-        self.log_path: Path | None = None
-        if opts.out_dir is not None:
-            opts.out_dir.mkdir(parents=True, exist_ok=True)
-            self.log_path = opts.out_dir / f"r{robot}.blf"
-            self._writer = can.Logger(self.log_path)
-        self.port = BusPort(bus, f"r{robot}", self._log, opts.sleep)
+        out = self.opts.out_dir
+        self.log_path: Path | None = out / f"r{robot}.blf" if out is not None else None
+        self.port = BusPort(bus, self.name, self._log, self.opts.sleep)
 
     # ------------------------------------------------------------ helpers
+    def _open(self) -> None:
+        if self.log_path is not None:
+            self.log_path.parent.mkdir(parents=True, exist_ok=True)
+            self._writer = can.Logger(self.log_path)
+
     def _log(self, msg: can.Message) -> None:
         if self._writer is not None:
             self._writer.on_message_received(msg)
@@ -230,29 +175,16 @@ class ControllerDaemon:
         self.plant_timeouts += 1
         self.node.raise_fault(FaultFlag.PLANT_TIMEOUT)
 
-    # --------------------------------------------------------------- run
-    def run(self) -> dict[str, Any]:
-        """Run until the end of the run or a stop request; returns the report."""
-        t0 = self.opts.clock()
-        t_end = 0.0
+    def _shutdown(self) -> None:
+        """Motors off, zero torque and a last status on the bus; the CAN log closed."""
         try:
-            if self.opts.ready_file is not None:
-                self.opts.ready_file.write_text(f"{os.getpid()}\n")
-            if self.opts.mode == "lockstep":
-                t_end = self._run_lockstep()
+            if self.opts.mode == "realtime":
+                t = self.opts.clock() - self._t0
+                self._send(self.node.shutdown_frames(t), self.opts.wall())
             else:
-                t_end = self._run_realtime(t0)
+                self._send(self.node.shutdown_frames(self._t_end))
         finally:
-            if self._rt is not None:
-                restore_realtime(self._rt)
-            if self.end_reason == "running":
-                self.end_reason = "error"
-            stamp = self.opts.wall() if self.opts.mode == "realtime" else None
-            self._send(self.node.shutdown_frames(t_end), stamp)
             self.close()
-            self.wall_s = self.opts.clock() - t0
-            self._write_outputs()
-        return self.report()
 
     def close(self) -> None:
         """Flush and close the CAN log (idempotent)."""
@@ -260,14 +192,16 @@ class ControllerDaemon:
             self._writer.stop()
             self._writer = None
 
-    def _run_lockstep(self) -> float:
-        """Step on every SYNC; returns the simulated time for the shutdown frames."""
+    # --------------------------------------------------------------- run
+    def _run_lockstep(self) -> None:
+        """Step on every SYNC; the shutdown frames carry the simulated time after the last."""
         o = self.opts
         T = self.T_s
         n_ticks = round((o.duration_s or self.scn.duration_s) / T)
         node = self.node
         poll = min(o.poll_s, o.plant_timeout_s / 2.0)
         last_tick = -1
+        self._t_end = 0.0
         last_plant: float | None = None  # wall time of the last SYNC
         while not self.stop.is_set():
             msg = self._recv(poll)
@@ -287,19 +221,19 @@ class ControllerDaemon:
             t = tick * T
             self._send(node.step(t))
             self.telemetry.append(tick, t, node)
+            self._t_end = (tick + 1) * T
             if tick >= n_ticks - 1:
                 self.end_reason = "completed"
-                return (tick + 1) * T
+                return
         self.end_reason = "stopped"
-        return (last_tick + 1) * T
 
-    def _run_realtime(self, t0: float) -> float:
-        """Fixed-rate loop phase-locked to the first SYNC; returns node time at the end."""
+    def _run_realtime(self) -> None:
+        """Fixed-rate loop phase-locked to the first SYNCs; frames stamped with the wall clock."""
         o = self.opts
         T = self.T_s
         node = self.node
-        setup = self._rt = configure_realtime(o.rt_priority, o.cpus)
-        self.realtime_setup = {"applied": setup.applied, "refused": setup.refused}
+        t0 = self._t0 = o.clock()
+        self._configure_realtime()
         # phase lock: the plant's grid from the arrival of its first SYNCs
         arrivals: list[tuple[int, float]] = []
         while len(arrivals) < o.lock_syncs and not self.stop.is_set():
@@ -312,7 +246,7 @@ class ControllerDaemon:
                 arrivals.append((tick, now - t0))
         if len(arrivals) < o.lock_syncs:
             self.end_reason = "stopped"
-            return o.clock() - t0
+            return
         # each arrival = the plant's deadline of that tick + its send and transport
         # delay; the earliest is nearest the plant's grid: tick j ↔ base + j·T
         offsets = [a - k * T for k, a in arrivals]
@@ -325,7 +259,7 @@ class ControllerDaemon:
         last_tick = arrivals[-1][0]
         first = t0 + base + (last_tick + 1 + o.phase) * T
         first += max(0, math.ceil((o.clock() - first) / T)) * T
-        loop = self.loop = FixedRateLoop(T, clock=o.clock, sleep=o.sleep, spin_s=o.spin_s)
+        loop = self._new_loop(T)
         loop.start(at=first)
         max_ticks = None if o.duration_s is None else round(o.duration_s / T)
         timing_every = self.codec.cycle_time_s(K.TIMING)
@@ -362,20 +296,15 @@ class ControllerDaemon:
 
         loop.run(body, stop=self.stop.is_set, max_ticks=max_ticks)
         self.end_reason = "stopped" if self.stop.is_set() else "completed"
-        return o.clock() - t0
 
     # ------------------------------------------------------------ report
-    def report(self) -> dict[str, Any]:
-        """What the daemon did (JSON-serialisable)."""
+    def _report_fields(self) -> dict[str, Any]:
         node = self.node
         c = node.counters
-        faults = [f.name for f in FaultFlag if f and f in node.faults and f.name]
         out: dict[str, Any] = {
             "robot": self.robot,
-            "mode": self.opts.mode,
-            "end_reason": self.end_reason,
             "state": NodeState(node.state).name,
-            "faults": faults,
+            "faults": [f.name for f in FaultFlag if f and f in node.faults and f.name],
             "ticks": c.ticks,
             "frames_received": self.port.frames_received,
             "frames_sent": self.port.frames_sent,
@@ -383,33 +312,22 @@ class ControllerDaemon:
             "plant_timeouts": self.plant_timeouts,
             "accepted": c.accepted,
             "ignored_foreign": c.ignored_foreign,
+            "foreign_decoded": c.foreign_decoded,
             "rejected": dict(c.rejected),
             "saturated_ticks": c.saturated_ticks,
             "telemetry_columns": list(FILE_COLUMNS),
             "telemetry_rows": self.telemetry.rows,
-            "wall_time_s": self.wall_s,
         }
-        if self.loop is not None:
-            out["loop"] = self.loop.report()
-        if self.realtime_setup is not None:
-            out["realtime_setup"] = self.realtime_setup
         if self.phase_lock is not None:
             out["phase_lock"] = self.phase_lock
         if self.log_path is not None:
             out["can_log"] = str(self.log_path)
-        return _finite(out)
+        return out
 
     def _write_outputs(self) -> None:
         out = self.opts.out_dir
         if out is None:
             return
+        out.mkdir(parents=True, exist_ok=True)
         self.telemetry.save(out / f"r{self.robot}_telemetry.npy")
-        (out / f"r{self.robot}.json").write_text(json.dumps(self.report(), indent=2) + "\n")
-
-
-def _finite(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
+        write_json(out / f"r{self.robot}.json", self.report())

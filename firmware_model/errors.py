@@ -1,4 +1,9 @@
-"""Exceptions of the controller firmware (python-can style tree)."""
+"""Exceptions of the controller firmware (python-can style tree).
+
+``NodeError`` → ``NodeInitializationError``: the node cannot be built (bad
+parameters, a bus that will not open). A running node never raises: it
+latches a fault and stops its robot instead.
+"""
 
 from __future__ import annotations
 
@@ -9,11 +14,3 @@ class NodeError(Exception):
 
 class NodeInitializationError(NodeError):
     """The node cannot be built: bad parameters, a bus that will not open."""
-
-
-class NodeOperationError(NodeError):
-    """A running node met a condition it cannot continue from."""
-
-
-class NodeTimeoutError(NodeError):
-    """An expected frame did not arrive in time (lockstep peers, shutdown)."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,17 +23,25 @@ from controller import RobotController
 from firmware_model.node import ControllerNode
 from firmware_model.params import controller_params, initial_pose
 
+
+class NodeRow(NamedTuple):
+    """What the node knows about itself after a step (the ``r{i}_`` columns it fills).
+
+    NaN where the node has no estimate yet (before its first step in RUN).
+    """
+
+    est_x_o_m: float  # its estimate of the object centre (m)
+    est_y_o_m: float
+    est_phi_rad: float  # of the object's angle (rad)
+    est_lam_x_N: float  # of its joint force on the object, world frame (N)
+    est_lam_y_N: float
+    qF_dot: float  # its flywheel speed
+    k_J: float  # its augmented energy (J)
+    state: float  # its state (dbc.NodeState), as a number for the table
+
+
 #: Columns of :func:`node_row`, named as in the run's telemetry (``r{i}_`` prefix there).
-NODE_COLUMNS = (
-    "est_x_o_m",
-    "est_y_o_m",
-    "est_phi_rad",
-    "est_lam_x_N",
-    "est_lam_y_N",
-    "qF_dot",
-    "k_J",
-    "state",
-)
+NODE_COLUMNS = NodeRow._fields
 
 #: Leading columns of a :class:`NodeTelemetry` file: the SYNC tick the row answers
 #: (the last one seen) and the node's own time (s).
@@ -41,17 +50,15 @@ FILE_COLUMNS = ("sync_tick", "t_node_s", *NODE_COLUMNS)
 NAN = math.nan
 
 
-def node_row(node: ControllerNode) -> tuple[float, ...]:
-    """The node's own telemetry values after its last step, in :data:`NODE_COLUMNS` order."""
+def node_row(node: ControllerNode) -> NodeRow:
+    """The node's own telemetry values after its last step."""
     last = node.last
-    est = last.est if last is not None else None
     c = node.controller
-    if est is None:
-        e = (NAN, NAN, NAN, NAN, NAN)
-    else:
-        e = (est.x_o, est.y_o, est.phi, est.lambda_x, est.lambda_y)
     k = last.energy if last is not None else c.energy(0.0, 0.0)
-    return (*e, c.qF_dot, k, float(node.state))
+    if last is None:
+        return NodeRow(NAN, NAN, NAN, NAN, NAN, c.qF_dot, k, float(node.state))
+    e = last.est
+    return NodeRow(e.x_o, e.y_o, e.phi, e.lambda_x, e.lambda_y, c.qF_dot, k, float(node.state))
 
 
 def energy_function(scn: Scenario, robot: int) -> Callable[[float, float, float], float]:

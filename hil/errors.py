@@ -1,4 +1,9 @@
-"""Exceptions of the HIL side (python-can style tree)."""
+"""Exceptions of the HIL side (python-can style tree).
+
+``HilError`` → ``HilInitializationError`` (a run cannot be set up) and
+``HilTimeoutError`` (a peer did not answer; also a built-in ``TimeoutError``,
+as python-can's ``CanTimeoutError`` is).
+"""
 
 from __future__ import annotations
 
@@ -11,9 +16,5 @@ class HilInitializationError(HilError):
     """The emulator or a run cannot be set up (bad scenario/bus/DBC combination)."""
 
 
-class HilOperationError(HilError):
-    """A run met a condition it cannot continue from."""
-
-
-class HilTimeoutError(HilError):
-    """A peer did not answer in time (lockstep command wait, daemon start-up)."""
+class HilTimeoutError(HilError, TimeoutError):
+    """A peer did not answer in time (daemon start-up, a thread that does not end)."""

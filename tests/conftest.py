@@ -15,8 +15,6 @@ from pathlib import Path
 import can.interfaces.virtual as virtual_can
 import pytest
 
-FIXTURES = Path(__file__).parent / "fixtures"
-
 
 def _open_virtual_buses() -> dict[str, int]:
     return {str(ch): len(queues) for ch, queues in virtual_can.channels.items() if queues}

@@ -26,10 +26,10 @@ import dbc
 from dbc import MessageKind as K
 from dbc import MotorMode, NodeState
 from firmware_model.bus import bus_config, drain, open_bus
-from firmware_model.daemon import ControllerDaemon, DaemonOptions
+from firmware_model.daemon import ControllerDaemon, ControllerOptions
 from firmware_model.errors import NodeInitializationError
 from firmware_model.faults import FaultFlag
-from firmware_model.telemetry import FILE_COLUMNS, NODE_COLUMNS
+from firmware_model.telemetry import FILE_COLUMNS, NODE_COLUMNS, NodeRow
 from hil.analysis.telemetry import ROBOT_COLUMNS, Telemetry
 from hil.cli.main import main
 from hil.daemons.plant import PlantDaemon, PlantOptions
@@ -100,7 +100,7 @@ def test_controller_notices_a_silent_plant_and_stops_safely(tmp_path: Path) -> N
     ch = unique_virtual_channel("silent-plant")
     stop = threading.Event()
     node_bus, plant_bus = open_bus("virtual", ch), open_bus("virtual", ch)
-    opts = DaemonOptions(mode="lockstep", out_dir=tmp_path, plant_timeout_s=0.2)
+    opts = ControllerOptions(mode="lockstep", out_dir=tmp_path, plant_timeout_s=0.2)
     d = ControllerDaemon(scn, 1, node_bus, codec=codec, opts=opts, stop=stop)
     th = threading.Thread(target=d.run)
     try:
@@ -114,7 +114,7 @@ def test_controller_notices_a_silent_plant_and_stops_safely(tmp_path: Path) -> N
             assert wait_for(lambda: d.node.counters.ticks >= stepped, 5.0)  # noqa: B023
             for m in drain(plant_bus):
                 ticker.plant.receive(m)
-            ticker.end_tick(k, [(np.nan,) * 8, (np.nan,) * 8], 0.0)
+            ticker.end_tick(k, [NodeRow(*(np.nan,) * 8)] * 2, 0.0)
         assert d.node.state is NodeState.RUN
         assert wait_for(lambda: d.node.faults & FaultFlag.PLANT_TIMEOUT)
         assert wait_for(lambda: d.node.state is not NodeState.RUN)
@@ -144,7 +144,7 @@ def test_plant_goes_on_without_a_dead_controller_and_cuts_its_motors(tmp_path: P
     buses = [open_bus("virtual", ch) for _ in range(3)]
     stop_all, stop_r2 = threading.Event(), threading.Event()
     ctrl = [
-        ControllerDaemon(scn, i, buses[i - 1], codec=codec, opts=DaemonOptions(), stop=s)
+        ControllerDaemon(scn, i, buses[i - 1], codec=codec, opts=ControllerOptions(), stop=s)
         for i, s in ((1, stop_all), (2, stop_r2))
     ]
     plant = PlantDaemon(
@@ -285,7 +285,7 @@ def test_lockstep_daemons_on_vcan0(vcan0: str, tmp_path: Path) -> None:
                 buses[i - 1],
                 codec=codec,
                 stop=stop,
-                opts=DaemonOptions(out_dir=tmp_path / "d"),
+                opts=ControllerOptions(out_dir=tmp_path / "d"),
             )
             for i in (1, 2)
         ]
@@ -312,7 +312,7 @@ def test_shutdown_frames_are_motors_off(tmp_path: Path) -> None:
     stop.set()
     try:
         d = ControllerDaemon(
-            scn, 2, bus, codec=codec, opts=DaemonOptions(out_dir=tmp_path), stop=stop
+            scn, 2, bus, codec=codec, opts=ControllerOptions(out_dir=tmp_path), stop=stop
         )
         rep = d.run()
         sent = drain(peer)

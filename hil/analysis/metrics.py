@@ -19,9 +19,17 @@ from typing import Any
 import numpy as np
 
 from config import Scenario
+from controller import OrientationTask
 from controller.estimation import wrap
 from dbc import STOPPED_STATES, NodeState
 from hil.analysis.telemetry import Telemetry
+
+
+def orientation_task(scn: Scenario) -> OrientationTask:
+    """The scenario's orientation task as the controllers run it (its ``target`` is φ_d)."""
+    o = scn.controller.orientation
+    c = scn.field.centre_m
+    return OrientationTask(K_p=o.K_p, K_v=o.K_v, mode=o.task, phi=o.phi_rad, cx=c[0], cy=c[1])
 
 
 @dataclass(frozen=True)

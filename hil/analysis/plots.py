@@ -2,6 +2,10 @@
 
 trajectories · robot headings and castor angles · φ vs φ_d · constraint
 forces · augmented kinetic energies · radial error (log scale).
+
+Figures are built with matplotlib's object API (:class:`matplotlib.figure.Figure`),
+not ``pyplot``: no process-wide backend is chosen at import, and no figure
+outlives its function (nothing registers it), also when ``savefig`` raises.
 """
 
 from __future__ import annotations
@@ -9,17 +13,15 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 
 from config import Scenario
 from hil.analysis.telemetry import Telemetry
 
 
-def _shade(ax: plt.Axes, scn: Scenario) -> None:
+def _shade(ax: Axes, scn: Scenario) -> None:
     for d in scn.disturbances:
         ax.axvspan(d.start_s, d.end_s, color="0.85", zorder=0, label="disturbance")
 
@@ -33,15 +35,15 @@ def plot_run(scn: Scenario, tel: Telemetry, out: Path) -> dict[str, str]:
     if t.size == 0:
         return files
 
-    def save(fig: plt.Figure, name: str) -> None:
+    def save(fig: Figure, name: str) -> None:
         p = out / f"{name}.png"
         fig.tight_layout()
         fig.savefig(p, dpi=110)
-        plt.close(fig)
         files[name] = str(p)
 
     # 1. trajectories
-    fig, ax = plt.subplots(figsize=(6.5, 6.0))
+    fig = Figure(figsize=(6.5, 6.0))
+    ax = fig.subplots()
     f = scn.field
     a = np.linspace(0, 2 * math.pi, 400)
     ax.plot(
@@ -71,7 +73,8 @@ def plot_run(scn: Scenario, tel: Telemetry, out: Path) -> dict[str, str]:
     save(fig, "trajectories")
 
     # 2. headings and castors
-    fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    fig = Figure(figsize=(8, 6))
+    axs = fig.subplots(2, 1, sharex=True)
     for i in range(1, n + 1):
         axs[0].plot(t, tel.robot_col(i, "theta_rad"), label=f"θ{i}")
         axs[1].plot(t, tel.robot_col(i, "castor_rad"), label=f"castor {i}")
@@ -84,7 +87,8 @@ def plot_run(scn: Scenario, tel: Telemetry, out: Path) -> dict[str, str]:
     save(fig, "angles")
 
     # 3. φ vs φ_d
-    fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    fig = Figure(figsize=(8, 6))
+    axs = fig.subplots(2, 1, sharex=True)
     phi = np.unwrap(tel.col("phi_rad"))
     phd = tel.col("phi_d_rad")
     phd = phi + (((phd - phi) + np.pi) % (2 * np.pi) - np.pi)
@@ -100,7 +104,8 @@ def plot_run(scn: Scenario, tel: Telemetry, out: Path) -> dict[str, str]:
     save(fig, "phi")
 
     # 4. constraint forces
-    fig, axs = plt.subplots(n, 1, figsize=(8, 2.2 * n + 1), sharex=True, squeeze=False)
+    fig = Figure(figsize=(8, 2.2 * n + 1))
+    axs = fig.subplots(n, 1, sharex=True, squeeze=False)
     for i in range(1, n + 1):
         ax = axs[i - 1, 0]
         ax.plot(t, tel.robot_col(i, "lam_x_N"), label="λx")
@@ -113,7 +118,8 @@ def plot_run(scn: Scenario, tel: Telemetry, out: Path) -> dict[str, str]:
     save(fig, "forces")
 
     # 5. energies
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig = Figure(figsize=(8, 4))
+    ax = fig.subplots()
     for i in range(1, n + 1):
         ax.plot(t, tel.robot_col(i, "k_J"), label=f"k{i} (robot {i}'s own)")
     ax.plot(t, tel.col("E_aug_J"), "k", lw=1.4, label="Σk (true object velocity)")
@@ -126,7 +132,8 @@ def plot_run(scn: Scenario, tel: Telemetry, out: Path) -> dict[str, str]:
     save(fig, "energies")
 
     # 6. radial error
-    fig, ax = plt.subplots(figsize=(8, 3.5))
+    fig = Figure(figsize=(8, 3.5))
+    ax = fig.subplots()
     ax.semilogy(t, np.abs(tel.col("radial_err_m")) + 1e-9)
     ax.axhline(scn.metrics.radial_rms_max_m, color="r", ls="--", lw=1, label="2 mm")
     _shade(ax, scn)

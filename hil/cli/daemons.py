@@ -9,9 +9,11 @@ files. ``launch --remote-server`` starts the python-can-remote server on
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -203,21 +205,34 @@ def _out(args: argparse.Namespace, scn: Any) -> Path:
 
 
 def _bus(args: argparse.Namespace, filters: list[dict[str, Any]] | None = None) -> Any:
+    """The bus of ``args`` (a context manager: python-can buses shut down on exit)."""
     from firmware_model.bus import bus_config, open_configured
 
     cfg = bus_config(args.interface, args.channel, args.bitrate)
     return open_configured(cfg, can_filters=filters)
 
 
+@contextlib.contextmanager
+def _stop_signals(stop: threading.Event) -> Iterator[None]:
+    """SIGINT/SIGTERM set ``stop`` while the block runs; the old handlers come back after."""
+    from firmware_model.daemon_base import install_stop_signals
+
+    restore = install_stop_signals(stop)
+    try:
+        yield
+    finally:
+        restore()
+
+
 # ----------------------------------------------------------------- commands
 def _cmd_controller(args: argparse.Namespace) -> int:
     from dbc import load_file as load_dbc
-    from firmware_model.daemon import ControllerDaemon, DaemonOptions, install_stop_signals
+    from firmware_model.daemon import ControllerDaemon, ControllerOptions
     from firmware_model.node import ControllerNode
 
     scn = _setup(args)
     codec = load_dbc()
-    opts = DaemonOptions(
+    opts = ControllerOptions(
         mode=args.mode,
         out_dir=_out(args, scn),
         duration_s=args.duration if args.mode == "realtime" else None,
@@ -229,20 +244,13 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     opts.check()
     filters = ControllerNode(scn, args.robot, codec).can_filters  # checks --robot too
     stop = threading.Event()
-    restore = install_stop_signals(stop)
-    bus = _bus(args, filters)
-    try:
-        daemon = ControllerDaemon(scn, args.robot, bus, codec=codec, opts=opts, stop=stop)
-        rep = daemon.run()
-    finally:
-        bus.shutdown()
-        restore()
+    with _stop_signals(stop), _bus(args, filters) as bus:
+        rep = ControllerDaemon(scn, args.robot, bus, codec=codec, opts=opts, stop=stop).run()
     return 0 if rep["end_reason"] in ("completed", "stopped") else 1
 
 
 def _cmd_plant(args: argparse.Namespace) -> int:
     from dbc import load_file as load_dbc
-    from firmware_model.daemon import install_stop_signals
     from hil.daemons.plant import PlantDaemon, PlantOptions
 
     scn = _setup(args)
@@ -258,14 +266,9 @@ def _cmd_plant(args: argparse.Namespace) -> int:
     opts.check()
     codec = load_dbc()
     stop = threading.Event()
-    restore = install_stop_signals(stop)
-    bus = _bus(args)
-    try:
+    with _stop_signals(stop), _bus(args) as bus:
         daemon = PlantDaemon(scn, bus, codec=codec, opts=opts, stop=stop)
         rep = daemon.run()
-    finally:
-        bus.shutdown()
-        restore()
     print(
         f"plant: {rep['end_reason']} after {rep['ticks']} ticks, {rep['frames_sent']} frames sent; "
         f"verdict (bus-derived energies) {daemon.summary.get('verdict')}"

@@ -254,33 +254,31 @@ def run_launch(
 
     server = None
     info: dict[str, Any] = {}
-    if remote_server:
-        port = remote_port or free_port()
-        server = start_remote_server(port, out_dir / "remote-server.log")
-        bus_args = ["--interface", "remote", "--channel", remote_url(port)]
-        info["remote"] = remote_url(port)
-    launch = Launch(
-        scenario,
-        n_robots,
-        mode,
-        out_dir,
-        bus_args,
-        extra,
-        controller_extra=controller_extra,
-        plant_extra=plant_extra,
-    )
-    handlers = {}
-    if threading.current_thread() is threading.main_thread():
-        handlers = {
-            s: signal.signal(s, lambda sig, _f: launch.request_stop(sig))
-            for s in (signal.SIGINT, signal.SIGTERM)
-        }
+    handlers: dict[int, Any] = {}
     t0 = time.monotonic()
     try:
+        if remote_server:
+            port = remote_port or free_port()
+            server = start_remote_server(port, out_dir / "remote-server.log")
+            bus_args = ["--interface", "remote", "--channel", remote_url(port)]
+            info["remote"] = remote_url(port)
+        launch = Launch(
+            scenario,
+            n_robots,
+            mode,
+            out_dir,
+            bus_args,
+            extra,
+            controller_extra=controller_extra,
+            plant_extra=plant_extra,
+        )
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                handlers[sig] = signal.signal(sig, lambda s, _f: launch.request_stop(s))
         status = launch.run()
     finally:
-        for s, h in handlers.items():
-            signal.signal(s, h)
+        for signum, h in handlers.items():
+            signal.signal(signum, h)
         if server is not None:
             server.signal(signal.SIGTERM)
             if server.wait(5.0) is None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -16,15 +17,23 @@ def run_threads(
     controller_opts: dict[str, Any] | None = None,
     plant_opts: dict[str, Any] | None = None,
     stop: threading.Event | None = None,
+    join_timeout_s: float = 5.0,
 ) -> dict[str, Any]:
     """Plant and controller daemons as threads of this process on one virtual bus.
 
-    The same daemon code as :func:`run_launch`, without processes or a
-    bridge (tests, quick checks). Returns ``{"plant": report, "r1": …}``; with
-    ``out_dir`` the daemons' files are written and merged (:func:`merge_run`).
+    The same daemon code as :func:`~hil.daemons.launch.run_launch`, without
+    processes or a bridge (tests, quick checks). Returns ``{"plant": report,
+    "r1": …}``; with ``out_dir`` the daemons' files are written and merged
+    (:func:`~hil.daemons.merge.merge_run`).
+
+    When the plant is done, lockstep controllers end by themselves after the
+    last tick; a plant that ended early (an unstable run, a stop) or a
+    realtime run has them stopped at once. Every controller thread is joined
+    with a bound (``join_timeout_s``, then once more after ``stop``); one that
+    still runs is a :class:`~hil.errors.HilTimeoutError`, never a hang.
     """
     from firmware_model.bus import open_bus
-    from firmware_model.daemon import ControllerDaemon, DaemonOptions
+    from firmware_model.daemon import ControllerDaemon, ControllerOptions
     from hil.daemons.merge import merge_run
     from hil.daemons.plant import PlantDaemon, PlantOptions
     from hil.run.bus import unique_virtual_channel
@@ -39,7 +48,7 @@ def run_threads(
         for i in range(1, scn.n_robots + 1):
             bus = open_bus("virtual", ch)
             buses.append(bus)
-            opts = DaemonOptions(mode=mode, out_dir=out_dir, **(controller_opts or {}))
+            opts = ControllerOptions(mode=mode, out_dir=out_dir, **(controller_opts or {}))
             ctrls.append(ControllerDaemon(scn, i, bus, opts=opts, stop=stop))
         pbus = open_bus("virtual", ch)
         buses.append(pbus)
@@ -54,15 +63,15 @@ def run_threads(
                 stop.set()
 
         threads = [
-            threading.Thread(target=run, args=(f"r{c.robot}", c), name=f"r{c.robot}") for c in ctrls
+            threading.Thread(target=run, args=(f"r{c.robot}", c), name=f"r{c.robot}", daemon=True)
+            for c in ctrls
         ]
         for t in threads:
             t.start()
         run("plant", plant)
-        if mode == "realtime":
-            stop.set()  # realtime controllers run until stopped
-        for t in threads:
-            t.join()
+        if mode == "realtime" or plant.end_reason != "completed":
+            stop.set()  # realtime controllers run until stopped; lockstep ones wait for SYNC
+        _join(threads, join_timeout_s, stop, poll_s=ctrls[0].opts.poll_s if ctrls else 0.05)
     finally:
         stop.set()
         for b in buses:
@@ -72,3 +81,26 @@ def run_threads(
     if out_dir is not None:
         reports["summary"], _ = merge_run(scn, out_dir)
     return reports
+
+
+def _join(
+    threads: list[threading.Thread], timeout_s: float, stop: threading.Event, poll_s: float
+) -> None:
+    """Join every thread within ``timeout_s``; stop the stragglers, join again, else raise."""
+    from hil.errors import HilTimeoutError
+
+    deadline = time.monotonic() + timeout_s
+    for t in threads:
+        t.join(max(deadline - time.monotonic(), 0.0))
+    if any(t.is_alive() for t in threads):
+        stop.set()
+        grace = 2.0 * poll_s + 1.0
+        deadline = time.monotonic() + grace
+        for t in threads:
+            t.join(max(deadline - time.monotonic(), 0.0))
+    alive = [t.name for t in threads if t.is_alive()]
+    if alive:
+        raise HilTimeoutError(
+            f"controller thread(s) {', '.join(alive)} did not end within {timeout_s} s of the "
+            f"plant's end, nor {grace:.2f} s after being told to stop"
+        )

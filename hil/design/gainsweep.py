@@ -354,14 +354,12 @@ def run_sweep(
 # ------------------------------------------------------------------- the figure
 def plot_sweep(sweep: str, pts: list[SweepPoint], out_dir: Path) -> Path:
     """PNG of the stability region from the check with the simulated points on it."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # the object API: no backend, no global figure
 
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / f"gain_sweep_{sweep}.png"
-    fig, ax = plt.subplots(figsize=(7.5, 5.0))
+    fig = Figure(figsize=(7.5, 5.0))
+    ax = fig.subplots()
     agree = sum(p.agree for p in pts)
 
     def mark(x: float, y: float, p: SweepPoint, marker: str) -> None:
@@ -451,5 +449,4 @@ def plot_sweep(sweep: str, pts: list[SweepPoint], out_dir: Path) -> Path:
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

@@ -137,7 +137,6 @@ class PlantNode:
         self.ctrl_state: list[int | None] = [None] * n
         self.ctrl_status_t: list[float | None] = [None] * n  # time of the last R{i}_Status
         self.ctrl_faults: list[int] = [0] * n
-        self.ctrl_energy: list[float | None] = [None] * n
         self.commands_this_tick = [0] * n
         self._cmd_payload: list[bytes | None] = [None] * n  # first valid command this tick
         self._cmd_last: list[bytes | None] = [None] * n  # the last tick's command

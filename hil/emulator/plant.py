@@ -65,6 +65,28 @@ class Joint:
     lam_y: float
 
 
+class _RobotConstants(NamedTuple):
+    """One robot's constants in the hot path (unpacked positionally there, named elsewhere)."""
+
+    mass: float  # m_r (kg)
+    m22: float  # I_r + m_r a², yaw inertia about the axle centre (kg·m²)
+    ma: float  # m_r a (kg·m)
+    h: float  # joint offset (m)
+    rw: float  # wheel radius (m)
+    b: float  # half-track (m)
+    cv: float  # viscous wheel friction (N·m·s/rad)
+    cc: float  # Coulomb wheel friction (N·m)
+    eps: float  # Coulomb smoothing speed (rad/s)
+    castor_x: float  # castor swivel position (m)
+    trail: float  # castor trail (m)
+    sx: float  # attachment point, object frame (m)
+    sy: float
+
+
+#: Per robot (cos θ, sin θ, r_x, r_y, v, ω): heading, attachment vector (world), speeds.
+_Kinematics = tuple[float, float, float, float, float, float]
+
+
 class _Evaluation(NamedTuple):
     """One evaluation of the equations of motion and what it was evaluated at."""
 
@@ -144,7 +166,7 @@ class CooperativePlant:
         self._k1: _Evaluation | None = None
         # per-robot constants used in the hot path
         self._k = [
-            (
+            _RobotConstants(
                 r.mass,
                 r.inertia + r.mass * r.com_offset**2,
                 r.mass * r.com_offset,
@@ -176,7 +198,6 @@ class CooperativePlant:
         # are bit-identical to it.
         n = self.n
         ux, uy, uw = y[3], y[4], y[5]
-        cphi, sphi = cos(y[2]), sin(y[2])
         m = self.obj.mass
         m00, m01, m02, m11, m12, m22 = m, 0.0, 0.0, m, 0.0, self.obj.inertia
         r0, r1, r2 = Qe
@@ -189,16 +210,8 @@ class CooperativePlant:
         per: list[tuple[float, ...]] = []
         w2 = uw * uw
         nc = 6 + 3 * n
-        for i in range(n):
-            mr, m22_i, ma, h, rw, b, cv, cc, eps, xc, trail, sx, sy = self._k[i]
-            th = y[6 + i]
-            c, s = cos(th), sin(th)
-            rx = cphi * sx - sphi * sy
-            ry = sphi * sx + cphi * sy
-            pdx = ux - uw * ry
-            pdy = uy + uw * rx
-            v = c * pdx + s * pdy
-            w = (-s * pdx + c * pdy) / h
+        for i, (c, s, rx, ry, v, w) in enumerate(self._kinematics(y)):
+            mr, m22_i, ma, h, rw, b, cv, cc, eps, xc, trail, _sx, _sy = self._k[i]
             # rows of A_i = J⁻¹ Γ_i
             a0, a1, a2 = c, s, -c * ry + s * rx
             b0, b1, b2 = -s / h, c / h, (s * ry + c * rx) / h
@@ -359,26 +372,27 @@ class CooperativePlant:
         u = self.velocity
         m = self.obj.mass
         e = 0.5 * (m * (u[0] ** 2 + u[1] ** 2) + self.obj.inertia * u[2] ** 2)
-        for i, (v, w) in enumerate(self._robot_speeds()):
-            mr, m22 = self._k[i][0], self._k[i][1]
-            e += 0.5 * (mr * v * v + m22 * w * w)
+        for k, (*_, v, w) in zip(self._k, self._kinematics(self.y), strict=True):
+            e += 0.5 * (k.mass * v * v + k.m22 * w * w)
         return e
 
-    def _robot_speeds(self) -> list[tuple[float, float]]:
-        """ζ_i = (v_i, ω_i) of every robot from the state alone (kinematics, no forces)."""
-        y = self.y
+    def _kinematics(
+        self, y: Sequence[float]
+    ) -> list[tuple[float, float, float, float, float, float]]:
+        """Per robot ``(cos θ, sin θ, r_x, r_y, v, ω)`` at state ``y``: the one place the
+        robots' speeds follow from the object's (ζ_i = A_i u, no forces)."""
         ux, uy, uw = y[3], y[4], y[5]
         cphi, sphi = cos(y[2]), sin(y[2])
         out = []
-        for i in range(self.n):
-            h, sx, sy = self._k[i][3], self._k[i][11], self._k[i][12]
+        for i, k in enumerate(self._k):
+            sx, sy, h = k.sx, k.sy, k.h
             th = y[6 + i]
             c, s = cos(th), sin(th)
             rx = cphi * sx - sphi * sy
             ry = sphi * sx + cphi * sy
             pdx = ux - uw * ry
             pdy = uy + uw * rx
-            out.append((c * pdx + s * pdy, (-s * pdx + c * pdy) / h))
+            out.append((c, s, rx, ry, c * pdx + s * pdy, (-s * pdx + c * pdy) / h))
         return out
 
     @property

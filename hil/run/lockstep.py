@@ -36,8 +36,8 @@ from firmware_model.scheduler import (
     configure_realtime,
     restore_realtime,
 )
-from firmware_model.telemetry import node_row
-from hil.analysis.metrics import summarize
+from firmware_model.telemetry import NodeRow, node_row
+from hil.analysis.metrics import orientation_task, summarize
 from hil.analysis.monitor import make_monitor
 from hil.analysis.telemetry import Telemetry
 from hil.emulator.node import PlantNode
@@ -222,6 +222,7 @@ class PlantTicker:
         self.telemetry = Telemetry(scn.n_robots, self.n_ticks // self.every + 1)
         self.monitor = make_monitor(scn)
         self.supervisor = Supervisor(scn, codec)
+        self._phi_target = orientation_task(scn).target
 
     def supervisor_frames(self, k: int) -> list[can.Message]:
         """The team supervisor's frame of tick ``k``, when one is due (cycle or change)."""
@@ -233,14 +234,14 @@ class PlantTicker:
         """The plant's frames of tick ``k``: sensors, SYNC (and PlantStatus when due)."""
         return self.plant.begin_tick(k)
 
-    def end_tick(self, k: int, node_rows: list[tuple[float, ...]], e_aug: float) -> bool:
+    def end_tick(self, k: int, node_rows: list[NodeRow], e_aug: float) -> bool:
         """Record tick ``k``, check it, integrate one period; True once the run is unstable.
 
         Parameters
         ----------
         k : int
             The tick whose commands have been received.
-        node_rows : list of tuple
+        node_rows : list of NodeRow
             Per robot, the node's own values (``firmware_model.telemetry.node_row``).
         e_aug : float
             Σ k_i at the true object velocity (J).
@@ -248,7 +249,7 @@ class PlantTicker:
         t = k * self.T_s
         plant = self.plant
         if k % self.every == 0:
-            self.telemetry.append(_row(self.scn, plant, node_rows, t, e_aug))
+            self.telemetry.append(_row(self.scn, plant, node_rows, t, e_aug, self._phi_target))
         p = plant.plant
         unstable = self.monitor.update(t, plant.tau, p.velocity, e_aug, p.work[2])
         if not unstable:
@@ -264,11 +265,20 @@ class PlantTicker:
 
 
 def _row(
-    scn: Scenario, plant: PlantNode, node_rows: list[tuple[float, ...]], t: float, e_aug: float
+    scn: Scenario,
+    plant: PlantNode,
+    node_rows: list[NodeRow],
+    t: float,
+    e_aug: float,
+    phi_target: Callable[[float, float], float],
 ) -> list[float]:
-    """One telemetry row; ``node_rows`` from ``node_row``, ``e_aug`` = Σ k_i (true velocity)."""
+    """One telemetry row (``hil.analysis.telemetry`` column order): the truth and each node's own.
+
+    ``e_aug`` is Σ k_i at the true object velocity; ``phi_target`` the task's φ_d.
+    """
     p = plant.plant
     x, y, phi = p.pose
+    phi_d = phi_target(x, y)
     vx, vy, w = p.velocity
     f = scn.field
     dx, dy = x - f.centre_m[0], y - f.centre_m[1]
@@ -283,7 +293,7 @@ def _row(
         w,
         math.hypot(dx, dy) - f.radius_m,
         math.hypot(vx, vy),
-        math.atan2(dy, dx),
+        phi_d,
         e_aug,
         p.work[2],
         p.kinetic_energy(),
@@ -299,17 +309,17 @@ def _row(
             ry,
             th,
             p.castor(i),
-            nr[0],
-            nr[1],
-            nr[2],
+            nr.est_x_o_m,
+            nr.est_y_o_m,
+            nr.est_phi_rad,
             j.lam_x if j else math.nan,
             j.lam_y if j else math.nan,
-            nr[3],
-            nr[4],
+            nr.est_lam_x_N,
+            nr.est_lam_y_N,
             tau[0],
             tau[1],
-            nr[5],
-            nr[6],
-            nr[7],
+            nr.qF_dot,
+            nr.k_J,
+            nr.state,
         ]
     return row
