@@ -175,32 +175,30 @@ class LoopReport:
         return self.verdict in (Verdict.STABLE, Verdict.ABSENT)
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-ready form (complex poles as ``[re, im]``, non-finite floats as None)."""
+        """Plain-data form (complex poles as ``[re, im]``; an infinite margin stays ``inf``)."""
         m = self.margins
-        return _finite(
-            {
-                "name": self.name,
-                "verdict": str(self.verdict),
-                "poles": [[p.real, p.imag] for p in self.poles],
-                "spectral_radius": self.spectral_radius,
-                "gain": self.gain,
-                "gain_limit": self.gain_limit,
-                "gain_unit": self.gain_unit,
-                "fraction_of_limit": self.fraction,
-                "margins": None
-                if m is None
-                else {
-                    "gain_db": m.gain_db,
-                    "phase_deg": m.phase_deg,
-                    "delay_ms": m.delay_ms,
-                    "gain_crossover_radps": m.gain_crossover_radps,
-                    "phase_crossover_radps": m.phase_crossover_radps,
-                },
-                "reasons": list(self.reasons),
-                "warnings": list(self.warnings),
-                "details": self.details,
-            }
-        )
+        return {
+            "name": self.name,
+            "verdict": str(self.verdict),
+            "poles": [[p.real, p.imag] for p in self.poles],
+            "spectral_radius": self.spectral_radius,
+            "gain": self.gain,
+            "gain_limit": self.gain_limit,
+            "gain_unit": self.gain_unit,
+            "fraction_of_limit": self.fraction,
+            "margins": None
+            if m is None
+            else {
+                "gain_db": m.gain_db,
+                "phase_deg": m.phase_deg,
+                "delay_ms": m.delay_ms,
+                "gain_crossover_radps": m.gain_crossover_radps,
+                "phase_crossover_radps": m.phase_crossover_radps,
+            },
+            "reasons": list(self.reasons),
+            "warnings": list(self.warnings),
+            "details": self.details,
+        }
 
 
 @dataclass(frozen=True, slots=True)
@@ -813,13 +811,3 @@ def check(
             )
         )
     return tuple(loops)
-
-
-def _finite(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_finite(v) for v in x]
-    if isinstance(x, float | np.floating):
-        return float(x) if math.isfinite(x) else None
-    return x

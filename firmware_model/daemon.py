@@ -50,10 +50,11 @@ from config import Scenario
 from dbc import Codec, MessageKind, NodeState
 from dbc import load_file as load_dbc
 from firmware_model.bus import BusPort
-from firmware_model.daemon_base import DaemonBase, DaemonOptions, write_json
+from firmware_model.daemon_base import DaemonBase, DaemonOptions
 from firmware_model.errors import NodeInitializationError
 from firmware_model.faults import FaultFlag
 from firmware_model.node import ControllerNode
+from firmware_model.reports import write_json
 from firmware_model.scheduler import Tick
 from firmware_model.telemetry import FILE_COLUMNS, NodeTelemetry
 
@@ -315,6 +316,10 @@ class ControllerDaemon(DaemonBase):
             "foreign_decoded": c.foreign_decoded,
             "rejected": dict(c.rejected),
             "saturated_ticks": c.saturated_ticks,
+            # node time of each fault's first raise; realtime node time + t0 is the monotonic
+            # clock, on which the loop's stalls are reported too
+            "first_fault_t": dict(node.first_fault_t),
+            "t0_monotonic_s": self._t0 if self.opts.mode == "realtime" else None,
             "telemetry_columns": list(FILE_COLUMNS),
             "telemetry_rows": self.telemetry.rows,
         }

@@ -20,8 +20,6 @@ Subclasses implement :meth:`~DaemonBase._run_lockstep`,
 
 from __future__ import annotations
 
-import json
-import math
 import os
 import signal
 import threading
@@ -31,9 +29,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
-import numpy as np
-
 from firmware_model.errors import NodeInitializationError
+from firmware_model.reports import json_safe
 from firmware_model.scheduler import (
     Clock,
     FixedRateLoop,
@@ -44,29 +41,6 @@ from firmware_model.scheduler import (
 )
 
 MODES = ("lockstep", "realtime")
-
-
-def json_safe(x: Any) -> Any:
-    """``x`` with every non-finite float replaced by ``None`` (JSON has no NaN or ∞).
-
-    Mappings and sequences are converted recursively (tuples become lists);
-    numpy scalars become Python floats.
-    """
-    if isinstance(x, dict):
-        return {k: json_safe(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [json_safe(v) for v in x]
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, float | np.floating):
-        f = float(x)
-        return f if math.isfinite(f) else None
-    return x
-
-
-def write_json(path: Path, obj: Any) -> None:
-    """Write ``obj`` as indented JSON (non-finite floats as ``null``)."""
-    path.write_text(json.dumps(json_safe(obj), indent=2, allow_nan=False) + "\n")
 
 
 def install_stop_signals(stop: threading.Event) -> Callable[[], None]:

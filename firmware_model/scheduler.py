@@ -27,6 +27,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -36,6 +37,9 @@ log = logging.getLogger(__name__)
 
 Clock = Callable[[], float]
 Sleep = Callable[[float], None]
+
+#: Late wake-ups a loop remembers (deadline and lateness) for its report.
+MAX_STALLS = 200
 
 #: prctl option that sets the calling thread's timer slack (Linux).
 _PR_SET_TIMERSLACK = 29
@@ -190,6 +194,9 @@ class FixedRateLoop:
         self.misses = 0  # deadlines skipped
         self.overruns = 0  # ticks whose work ran past the next deadline
         self.late_wakeups = 0  # wake-ups that came after a later deadline had passed
+        #: (deadline, lateness) of the first MAX_STALLS late wake-ups, on the loop's clock (s):
+        #: when the machine did not let the loop run, and for how long
+        self.stalls: list[tuple[float, float]] = []
         self.ticks = 0  # deadlines served
         self._due: float | None = None
         self._index = 0
@@ -235,6 +242,8 @@ class FixedRateLoop:
                 now = clock()
         late = now - due
         if late >= self.period:
+            if len(self.stalls) < MAX_STALLS:
+                self.stalls.append((due, late))
             n = int(late // self.period)
             due += n * self.period
             self._index += n
@@ -310,7 +319,7 @@ class FixedRateLoop:
             latency_p99_us=lat.percentile_us(99),
         )
 
-    def report(self) -> dict[str, float | int]:
+    def report(self) -> dict[str, Any]:
         """Statistics plus counts, for a JSON report."""
         s = self.stats()
         return {
@@ -321,6 +330,7 @@ class FixedRateLoop:
             "miss_rate": self.misses / self._index if self._index else 0.0,
             "overruns": self.overruns,
             "late_wakeups": self.late_wakeups,
+            "stalls": [[d, late] for d, late in self.stalls],
             "jitter_p50_us": s.jitter_p50_us,
             "jitter_p99_us": s.jitter_p99_us,
             "jitter_max_us": s.jitter_max_us,

@@ -98,7 +98,12 @@ def transition(
         st = NodeState.SAFE_STOP
     if st is NodeState.INIT and ev.sensors_valid and not stop:
         st = NodeState.READY
-    if st is NodeState.READY and sup is SupervisorCommand.RUN and not require_reset:
+    if (
+        st is NodeState.READY
+        and sup is SupervisorCommand.RUN
+        and ev.sensors_valid
+        and not require_reset
+    ):
         st = NodeState.RUN
     return st, Actions(
         raise_faults=raise_faults,

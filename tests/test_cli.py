@@ -71,10 +71,12 @@ def test_run_writes_log_telemetry_summary_and_plots(tmp_path: Path) -> None:
     f.write_text(SHORT)
     out = tmp_path / "out"
     p = cli("run", str(f), "--out", str(out), "--no-progress", "--no-baseline")
-    assert p.returncode in (0, 1), p.stderr  # a 1.5 s run does not converge: verdict exit 1
     s = json.loads((out / "summary.json").read_text())
+    # 1.5 s from (1, 1): the object is still ~0.4 m off the circle, so the radial check
+    # fails and the verdict's exit status is 1 (0 only for "converged")
+    assert s["verdict"] == "not_converged" and not s["checks"]["radial_rms_before"]
+    assert p.returncode == 1, p.stderr
     assert s["scenario"] == "short" and s["frames_sent"] == s["frames_recorded"]
-    assert (p.returncode == 0) == (s["verdict"] == "converged")
     for name in ("can.blf", "telemetry.csv", "trajectories.png", "energies.png"):
         assert (out / name).stat().st_size > 0
     assert "short:" in p.stdout  # the summary table
@@ -95,7 +97,7 @@ def test_asc_log_and_can_player(tmp_path: Path) -> None:
         "--log-format",
         "asc",
     )
-    assert p.returncode in (0, 1), p.stderr
+    assert p.returncode == 1, p.stderr  # 0.2 s: not converged (exit 1), but every file written
     log = out / "can.asc"
     play = subprocess.run(
         [

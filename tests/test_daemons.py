@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 from test_daemons_common import (
@@ -185,6 +186,21 @@ def test_plant_goes_on_without_a_dead_controller_and_cuts_its_motors(tmp_path: P
     assert ctrl[0].report()["end_reason"] == "completed"
 
 
+def sync_to_command_lags(log: Path, robot: int) -> list[float]:
+    """Per SYNC in a controller's CAN log: time (s) to the next command it sent."""
+    codec = dbc.load_file()
+    sync_id, cmd_id = codec.frame_id(K.SYNC), codec.frame_id(K.MOTOR_CMD, robot)
+    lags, pending = [], None
+    with can.LogReader(str(log)) as reader:
+        for m in reader:
+            if m.arbitration_id == sync_id:
+                pending = m.timestamp
+            elif m.arbitration_id == cmd_id and pending is not None:
+                lags.append(m.timestamp - pending)
+                pending = None
+    return lags
+
+
 def test_realtime_daemons_in_threads_run_and_report_their_loops(tmp_path: Path) -> None:
     """Free-running loops (200 Hz, 1.5 s) with the phase lock: everything flows and
     every loop reports its statistics; the plant's ticks + lost ticks are its deadlines."""
@@ -192,14 +208,21 @@ def test_realtime_daemons_in_threads_run_and_report_their_loops(tmp_path: Path) 
     reports = run_threads(scn, "realtime", tmp_path, controller_opts={"rt_priority": None})
     plant = reports["plant"]
     assert plant["end_reason"] == "completed"
-    assert plant["ticks"] == 300
-    loop = plant["loop"]
-    assert loop["deadlines"] >= 300
+    # every tick is integrated, but only the ones whose deadline was kept put frames on
+    # the bus: one Sync each in the plant's log
+    syncs = len(payloads(tmp_path / "can.blf")[dbc.load_file().frame_id(K.SYNC)])
+    assert syncs == plant["ticks"] - plant["lost_ticks"] > 0
+    assert plant["lost_ticks"] <= plant["loop"]["misses"]  # lost only to skipped deadlines
     for name in ("r1", "r2"):
         r = reports[name]
         assert r["end_reason"] == "stopped"
         assert r["loop"]["ticks"] > 0 and r["loop"]["latency_samples"] > 0
-        assert r["phase_lock"]["syncs"] == 20
+        # the phase lock's point: each command follows its SYNC within the same period
+        # (measured in the controller's own log: SYNC arrival → its next MotorCmd)
+        lags = sync_to_command_lags(tmp_path / f"{name}.blf", int(name[1:]))
+        assert len(lags) > 100
+        med = float(np.median(lags))
+        assert 0.0 < med < scn.timing.T_s, f"{name}: median SYNC→command {med * 1e3:.2f} ms"
         assert r["loop"]["latency_p50_us"] > 0
     log = payloads(tmp_path / "can.blf")
     codec = dbc.load_file()
@@ -347,8 +370,9 @@ def test_realtime_in_process_1khz_reports_jitter_and_changes_nothing_else(
             f"{loop['exec_p50_us']:.0f}/{loop['exec_p99_us']:.0f} us"
         )
     assert loop["ticks"] == 10_000
-    assert loop["deadlines"] == loop["ticks"] + loop["misses"]
-    assert loop["jitter_max_us"] >= loop["jitter_p99_us"] >= loop["jitter_p50_us"]
+    # paced: the run cannot take less wall time than its 10 s of simulated time
+    assert paced.summary["wall_time_s"] >= 10.0 - 1e-3
+    assert loop["jitter_p50_us"] < 1e6 * scn.timing.T_s  # it usually wakes within a period
     assert (tmp_path / "rt" / "can.blf").read_bytes() == (
         tmp_path / "free" / "can.blf"
     ).read_bytes()

@@ -37,8 +37,75 @@ pytestmark = pytest.mark.multiprocess
 #: the one timing requirement checked in a test: a daemon exits this soon after SIGTERM
 EXIT_WITHIN_S = 1.0
 
-#: (b): a loop that missed more than this share of its deadlines did not run in real time
-STALL_MISS_RATE = 0.005
+#: Faults a process stall can raise by itself: a peer's frames stop arriving.
+TIMEOUT_FAULTS = frozenset(
+    {
+        "ODOMETRY_TIMEOUT",
+        "FORCE_TIMEOUT",
+        "SUPERVISOR_TIMEOUT",
+        "PLANT_TIMEOUT",
+        "MOTOR_OFF",
+        "HEARTBEAT_LOST",
+        "SUPERVISOR_SAW_SILENCE",
+    }
+)
+
+
+def stall_caused_the_stop(daemons: dict[str, Any]) -> str | None:
+    """Why a failed realtime run is the machine's fault, or ``None`` when it is not shown.
+
+    Shown means: the run's *first* fault (earliest over the robots, on the
+    monotonic clock) is a timeout, and some process's loop had a late
+    wake-up (a stall: whole periods in which it did not run) that began
+    before that fault and ended no more than one timeout budget before it —
+    the frames the faulting robot waited for were not sent, or not read,
+    because a process was not scheduled. Anything else is a failure.
+    """
+    faults = []
+    for name, rep in daemons.items():
+        t0 = rep.get("t0_monotonic_s")
+        if t0 is None:
+            continue
+        for flag, t in (rep.get("first_fault_t") or {}).items():
+            faults.append((t0 + t, name, flag))
+        for ev in rep.get("events", []):  # the plant's: a robot's heartbeat went missing
+            if ev["event"] == "heartbeat_lost":
+                faults.append((t0 + ev["t_s"], name, "HEARTBEAT_LOST"))
+        stop = rep.get("supervisor_stop")
+        if stop is not None and "silent" in stop["reason"]:
+            faults.append((t0 + stop["at_s"], name, "SUPERVISOR_SAW_SILENCE"))
+    if not faults:
+        return None
+    t_f, who, flag = min(faults)
+    if flag not in TIMEOUT_FAULTS:
+        return None
+    budget = 0.25  # s: seed_realtime200's longest hold budget (100 ms) + heartbeats, generously
+    for name, rep in daemons.items():
+        for start, late in rep["loop"].get("stalls", []):
+            if start <= t_f <= start + late + budget:
+                return (
+                    f"{who} raised {flag} at {t_f - start:+.3f} s from the start of a "
+                    f"{late * 1e3:.0f} ms stall of {name}"
+                )
+    return None
+
+
+def _rep(t0: float, faults: dict[str, float], stalls: list[list[float]]) -> dict[str, Any]:
+    return {"t0_monotonic_s": t0, "first_fault_t": faults, "loop": {"stalls": stalls}}
+
+
+def test_only_a_timeout_inside_a_measured_stall_excuses_a_failed_run() -> None:
+    """The skip rule of (b) can say no: other faults, or a timeout far from any stall."""
+    stalled = {"plant": _rep(100.0, {}, [[104.9, 0.3]]), "r1": _rep(99.0, {}, [])}
+    stalled["r1"]["first_fault_t"] = {"FORCE_TIMEOUT": 6.1}  # 105.1 s: inside the stall
+    assert stall_caused_the_stop(stalled) is not None
+    # the same timeout, but the stall was 2 s earlier: not shown to be the cause
+    early = {**stalled, "plant": _rep(100.0, {}, [[103.0, 0.3]])}
+    assert stall_caused_the_stop(early) is None
+    # a first fault that is not a timeout (the law produced NaN) is never excused
+    nan = {**stalled, "r1": _rep(99.0, {"NONFINITE": 6.0, "FORCE_TIMEOUT": 6.1}, [])}
+    assert stall_caused_the_stop(nan) is None
+    assert stall_caused_the_stop({"r1": _rep(99.0, {}, [])}) is None  # nothing to excuse
 
 
 def test_lockstep_three_processes_reproduce_the_in_process_run(
@@ -110,26 +177,13 @@ def test_realtime_200hz_over_the_bridge_converges(
     with capsys.disabled():
         print("\n[b] realtime 200 Hz, 20 s over the bridge: " + summary["verdict"])
         print("\n".join("    " + x for x in lines))
-    assert daemons["plant"]["ticks"] == 4000
+    plant = daemons["plant"]
+    syncs = len(payloads(tmp_path / "can.blf")[dbc.load_file().frame_id(K.SYNC)])
+    assert syncs == plant["ticks"] - plant["lost_ticks"]  # frames only for deadlines kept
     if summary["verdict"] != "converged":
-        # The robots' own safety stops a run when the machine stalls a process for
-        # longer than the hold budgets (100 ms in seed_realtime200) or the team
-        # supervisor's heartbeat (60 ms); that is not a property of this code unless
-        # its own ticks overran.
-        stalled = {
-            name: rep["loop"]
-            for name, rep in daemons.items()
-            if rep["loop"]["misses"] > STALL_MISS_RATE * rep["loop"]["deadlines"]
-        }
-        overran = {
-            n: lp["overruns"] for n, lp in stalled.items() if lp["overruns"] > lp["late_wakeups"]
-        }
-        if stalled and not overran:
-            pytest.skip(
-                "the machine could not keep real time (late wake-ups of whole periods: "
-                + ", ".join(f"{n} {lp['misses']}/{lp['deadlines']}" for n, lp in stalled.items())
-                + f"); verdict {summary['verdict']} not judged"
-            )
+        cause = stall_caused_the_stop(daemons)
+        if cause is not None:
+            pytest.skip(f"the machine stalled a process: {cause}; verdict not judged")
     assert rc == 0
     assert summary["verdict"] == "converged", summary["checks"]
 

@@ -45,6 +45,24 @@ def test_no_controller_decodes_another_robots_frame() -> None:
         assert not foreign, f"robot {robot} decoded {sorted(hex(i) for i in foreign)}"
     for nd in r.nodes:  # every node saw the other robots' frames and dropped them unread
         assert nd.counters.ignored_foreign > 0
+    assert r.summary["foreign_frames_decoded"] == 0  # counted at every node's decoders
+
+
+def test_a_node_with_another_robots_receiver_is_counted() -> None:
+    """The measured count can fail: plant robot 2's odometry receiver in robot 1's inputs."""
+    codec = dbc.load_file()
+
+    def plant_receiver(tick: int, nodes: list[ControllerNode], plant: object) -> None:
+        if tick == 0:
+            fid = codec.frame_id(K.ODOMETRY, 2)
+            nodes[0].inputs._rx[fid] = (K.ODOMETRY, codec.receiver(K.ODOMETRY, 2))
+
+    r = run_lockstep(_scenario(), RunOptions(codec=codec, on_tick=plant_receiver))
+    ticks = r.summary["ticks"]  # (robot 1 now drives on robot 2's wheels: the run may end early)
+    assert ticks > 0
+    # the hook runs before the controllers drain: every tick's R2_Odometry is decoded by r1
+    assert r.nodes[0].counters.foreign_decoded == ticks
+    assert r.summary["foreign_frames_decoded"] == ticks
 
 
 @pytest.mark.parametrize("robot", [1, 3])

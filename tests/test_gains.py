@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import re
 import warnings
 
 import control as ct
@@ -347,11 +348,18 @@ def test_gain_check_section_is_range_validated() -> None:
 
 # ---------------------------------------------------------------------- CLI
 def test_cli_exit_codes(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["check-gains", "seed_circle"]) == 0
-    out = capsys.readouterr().out
-    assert "pvfc" in out and "stable" in out
-    assert main(["check-gains", "seed_gamma1"]) == EXIT_VERDICT
-    assert "unstable" in capsys.readouterr().out
+    assert main(["check-gains", "seed_circle", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    pvfc = [lp for r in rep["robots"] for lp in r["loops"] if lp["name"] == "pvfc"]
+    assert len(pvfc) == 2 and all(lp["verdict"] == "stable" for lp in pvfc)
+    assert main(["check-gains", "seed_gamma1", "--json"]) == EXIT_VERDICT
+    rep = json.loads(capsys.readouterr().out)
+    pvfc = [lp for r in rep["robots"] for lp in r["loops"] if lp["name"] == "pvfc"]
+    assert pvfc and all(lp["verdict"] == "unstable" for lp in pvfc)
+    assert rep["ok"] is False
+    assert main(["check-gains", "seed_gamma1"]) == EXIT_VERDICT  # the table: names the loop
+    table = capsys.readouterr().out
+    assert re.search(r"pvfc.*\bunstable\b", table), table
 
 
 def test_cli_json(capsys: pytest.CaptureFixture[str]) -> None:

@@ -125,3 +125,17 @@ def test_mismatched_counts_are_rejected() -> None:
     body = RobotBody(1.0, 0.005, 0.0, 0.1, 0.03, 0.08)
     with pytest.raises(ValueError, match="2 robots need 2 attachment points"):
         CooperativePlant(ObjectBody(1, 1), [body, body], [(0, 1)], (0, 0, 0), [0, 0])
+
+
+def test_a_new_state_after_joints_is_not_mistaken_for_the_cached_one() -> None:
+    """joints() caches its evaluation as the next step's first RK4 stage; a state set in
+    between must not reuse it (found by the oracle's author: an in-place write did)."""
+    tau = [(0.1, 0.05), (0.02, -0.03)]
+    a, b = _plant(2), _plant(2)
+    a.joints(tau)  # fills the cache
+    for p in (a, b):
+        p.y = (*p.y[:3], 0.5, *p.y[4:])
+        p.step(0.01, tau)
+    assert a.y == b.y
+    with pytest.raises(TypeError):
+        a.y[3] = 0.0  # type: ignore[index]  # the state is immutable: no in-place writes

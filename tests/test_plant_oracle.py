@@ -327,8 +327,10 @@ def set_state(plant: CooperativePlant, st: State) -> None:
     ``step`` after an in-place write would reuse the RK4 stage ``joints`` cached for the
     same list object, evaluated at the old values.
     """
-    plant.y[0:6] = [*st.pose, *st.u]
-    plant.y[6 : 6 + plant.n] = list(st.headings)
+    y = list(plant.y)
+    y[0:6] = [*st.pose, *st.u]
+    y[6 : 6 + plant.n] = list(st.headings)
+    plant.y = tuple(y)
 
 
 def rel(a: Sequence[float], b: Sequence[float]) -> float:

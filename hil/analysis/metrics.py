@@ -22,6 +22,7 @@ from config import Scenario
 from controller import OrientationTask
 from controller.estimation import wrap
 from dbc import STOPPED_STATES, NodeState
+from firmware_model.reports import json_safe
 from hil.analysis.telemetry import Telemetry
 
 
@@ -138,7 +139,7 @@ def summarize(
         out["verdict"] = "stopped"  # the criteria failed because the firmware stopped a robot
     else:
         out["verdict"] = "not_converged"
-    return _finite(out)
+    return json_safe(out)
 
 
 def _safety_stop(tel: Telemetry) -> dict[str, Any] | None:
@@ -151,14 +152,3 @@ def _safety_stop(tel: Telemetry) -> dict[str, Any] | None:
         if hit.size and (first is None or t[hit[0]] < first["at_s"]):
             first = {"robot": i, "state": NodeState(int(st[hit[0]])).name, "at_s": float(t[hit[0]])}
     return first
-
-
-def _finite(x: Any) -> Any:
-    """JSON has no NaN: replace non-finite floats with None."""
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_finite(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 from pathlib import Path
 from typing import Any
 
+from firmware_model.reports import write_json
 from hil.cli.common import EXIT_VERDICT, positive_float, positive_int
 
 
@@ -82,7 +82,7 @@ def _cmd(args: argparse.Namespace) -> int:
     rows = run_campaign(scn, cases, t_f=args.fault_start, duration_s=args.duration, jobs=args.jobs)
     print_table(scn.name, rows)
     if args.json is not None:
-        args.json.write_text(json.dumps(rows, indent=2) + "\n")
+        write_json(args.json, rows)
     return EXIT_VERDICT if failures(rows) else 0
 
 

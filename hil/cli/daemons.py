@@ -17,6 +17,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from firmware_model.reports import write_json
 from hil.cli.common import EXIT_USAGE, EXIT_VERDICT, positive_float, positive_int
 
 
@@ -337,7 +338,7 @@ def _cmd_launch(args: argparse.Namespace) -> int:
         return EXIT_DAEMON_DIED
     summary, tel = merge_run(scn, out)
     summary["launch_wall_time_s"] = info["wall_time_s"]
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_json(out / "summary.json", summary)
     if args.plots:
         from hil.analysis.plots import plot_run
 

@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from firmware_model.reports import write_json
 from hil.cli.common import EXIT_VERDICT, positive_int
 
 
@@ -80,13 +81,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
             {"kind": st.kind, "affected": st.affected, **st.details} for st in inj.stats
         ]
         res.summary["frames_sent"] += inj.frames_sent
-        Path(res.files["summary"]).write_text(json.dumps(res.summary, indent=2) + "\n")
+        write_json(Path(res.files["summary"]), res.summary)
     if not args.no_baseline and res.summary["verdict"] != "unstable":
         from hil.analysis.baseline import compare
 
         # the ideal continuous-time loop, for "how close does the HIL get"
         res.summary["ideal_continuous"] = compare(scn, res.summary)
-        Path(res.files["summary"]).write_text(json.dumps(res.summary, indent=2) + "\n")
+        write_json(Path(res.files["summary"]), res.summary)
     if args.json:
         print(json.dumps(res.summary, indent=2))
     else:

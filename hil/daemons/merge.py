@@ -16,6 +16,7 @@ import numpy as np
 from config import Scenario
 from dbc import load_file as load_dbc
 from firmware_model.node import ControllerNode
+from firmware_model.reports import write_json
 from firmware_model.telemetry import FILE_COLUMNS, NodeTelemetry, energy_function, node_row
 from hil.analysis.metrics import summarize
 from hil.analysis.monitor import replay_monitor
@@ -30,7 +31,8 @@ def run_fields(plant: dict[str, Any], ctrls: dict[str, dict[str, Any]]) -> dict[
         "wall_time_s": plant["wall_time_s"],
         "rejected_frames": {k: c["rejected"] for k, c in ctrls.items()}
         | {"plant": plant["rejected"]},
-        "foreign_frames_decoded": 0,  # nodes drop foreign ids before the codec
+        # measured at each controller's decoders (its report), not assumed
+        "foreign_frames_decoded": sum(c["foreign_decoded"] for c in ctrls.values()),
         "mode": plant["mode"],
     }
 
@@ -91,5 +93,5 @@ def merge_run(scn: Scenario, out_dir: Path) -> tuple[dict[str, Any], Telemetry]:
     summary.update(run_fields(plant_rep, ctrls))
     summary["daemons"] = {"plant": plant_rep} | ctrls
     tel.write_csv(out_dir / "telemetry.csv")
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_json(out_dir / "summary.json", summary)
     return summary, tel

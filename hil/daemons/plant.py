@@ -53,8 +53,9 @@ from config import Scenario
 from dbc import Codec, MessageKind
 from dbc import load_file as load_dbc
 from firmware_model.bus import BusPort
-from firmware_model.daemon_base import DaemonBase, DaemonOptions, write_json
+from firmware_model.daemon_base import DaemonBase, DaemonOptions
 from firmware_model.node import ControllerNode
+from firmware_model.reports import write_json
 from firmware_model.scheduler import Tick
 from firmware_model.telemetry import NodeRow, node_row
 from hil.daemons.heartbeats import HeartbeatWatch
@@ -169,6 +170,7 @@ class PlantDaemon(DaemonBase):
         self.lost_ticks = 0  # realtime: ticks integrated without frames (skipped deadlines)
         self.port = BusPort(bus, "plant", self._record, self.opts.sleep)
         self.ticks_done = 0
+        self._t0 = 0.0
         self.summary: dict[str, Any] = {}
 
     # ------------------------------------------------------------ frames
@@ -244,6 +246,8 @@ class PlantDaemon(DaemonBase):
         T = self.T_s
         n_ticks = self.ticker.n_ticks
         loop = self._new_loop(T)
+        loop.start()
+        self._t0 = loop.next_deadline  # plant tick j is deadline j: t_j = t0 + j·T
         timing_every = max(1, round(self.codec.cycle_time_s(K.PLANT_TIMING) / T))
         state = {"j": 0}
         cmd_ids = self._cmd_ids
@@ -307,6 +311,7 @@ class PlantDaemon(DaemonBase):
     def _report_fields(self) -> dict[str, Any]:
         drivers = self.plant.drivers
         w = self.wait
+        sup = self.ticker.supervisor
         out: dict[str, Any] = {
             "ticks": self.ticks_done,
             "ticks_planned": self.ticker.n_ticks,
@@ -331,6 +336,11 @@ class PlantDaemon(DaemonBase):
             "events": self.events,
             "monitor_reason": self.ticker.monitor.reason,
             "monitor_tripped_at_s": self.ticker.monitor.tripped_at,
+            "supervisor_stop": None
+            if sup.stopped_at is None
+            else {"at_s": sup.stopped_at, "reason": sup.reason},
+            # realtime: plant time + t0 is the monotonic clock of the loops' stalls
+            "t0_monotonic_s": self._t0 if self.opts.mode == "realtime" else None,
         }
         if self.log_path is not None:
             out["can_log"] = str(self.log_path)

@@ -15,6 +15,7 @@ from config import Scenario
 from controller import gains
 from controller.gains import Verdict
 from firmware_model.params import controller_params
+from firmware_model.reports import json_safe
 
 __all__ = ["GainReport", "Verdict", "check_scenario", "requirements"]
 
@@ -51,14 +52,16 @@ class GainReport:
         return max((r.loop(loop).verdict for r in self.robots), key=_rank)
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-ready report."""
-        return {
-            "scenario": self.scenario,
-            "T_s_s": self.T_s,
-            "bus_delay_samples": self.delay,
-            "ok": self.ok,
-            "robots": [r.as_dict() for r in self.robots],
-        }
+        """JSON-ready report (non-finite values, such as an infinite margin, as ``None``)."""
+        return json_safe(
+            {
+                "scenario": self.scenario,
+                "T_s_s": self.T_s,
+                "bus_delay_samples": self.delay,
+                "ok": self.ok,
+                "robots": [r.as_dict() for r in self.robots],
+            }
+        )
 
 
 def _rank(v: Verdict) -> int:

@@ -154,7 +154,9 @@ class CooperativePlant:
         self.n = n
         self.attachments = tuple((float(a), float(b)) for a, b in attachments)
         castors = list(castors) if castors is not None else [0.0] * n
-        self.y: list[float] = (
+        #: the state vector; a tuple, so that the first-stage cache below can trust identity
+        #: (assign a new one to change the state, e.g. ``plant.y = (*plant.y[:3], ...)``)
+        self.y: tuple[float, ...] = tuple(
             [float(pose[0]), float(pose[1]), float(pose[2]), 0.0, 0.0, 0.0]
             + [float(t) for t in headings]
             + [0.0] * (2 * n)
@@ -290,7 +292,7 @@ class CooperativePlant:
         hh = 0.5 * h  # (0.5 * h) * b, as the plain form evaluates 0.5 * h * b
         h6 = h / 6.0
         f = self._dynamics
-        y = self.y
+        y: Sequence[float] = self.y
         cached = self._k1
         self._k1 = None
         for step in range(substeps):
@@ -305,7 +307,7 @@ class CooperativePlant:
                 a + h6 * (p + 2.0 * q + 2.0 * r + s)
                 for a, p, q, r, s in zip(y, k1, k2, k3, k4, strict=False)
             ]
-        self.y = y
+        self.y = tuple(y)
         self.t += dt
 
     def joints(

@@ -15,7 +15,6 @@ controller daemons in other processes.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections.abc import Callable
@@ -30,6 +29,7 @@ from dbc import Codec, MessageKind
 from dbc import load_file as load_dbc
 from firmware_model.bus import can_filters, drain, open_bus
 from firmware_model.node import ControllerNode
+from firmware_model.reports import write_json
 from firmware_model.scheduler import (
     FixedRateLoop,
     RealtimeSetup,
@@ -174,12 +174,13 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
     summary["rejected_frames"] = {f"r{nd.robot}": dict(nd.counters.rejected) for nd in nodes} | {
         "plant": dict(plant.counters.rejected)
     }
-    summary["foreign_frames_decoded"] = 0  # nodes drop foreign ids before the codec
+    # measured at each node's decoders (frames of another robot that reached one): must be 0
+    summary["foreign_frames_decoded"] = sum(nd.counters.foreign_decoded for nd in nodes)
     res = RunResult(summary, tel, nodes, plant, sent, recorder.count, wall)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         tel.write_csv(out / "telemetry.csv")
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        write_json(out / "summary.json", summary)
         res.files = {
             "can_log": str(log_path),
             "telemetry": str(out / "telemetry.csv"),

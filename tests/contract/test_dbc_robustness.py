@@ -45,9 +45,15 @@ def test_identify_and_verify_crc_raise_only_decode_error(
     except DecodeError:
         pass
     try:
-        assert codec.verify_crc(frame_id, data) in (True, False)
+        ok = codec.verify_crc(frame_id, data)
     except DecodeError:
-        pass
+        return
+    assert type(ok) is bool
+    if ok:  # a payload whose CRC checks: any one flipped bit breaks it (CRC-8, distance ≥ 2)
+        for bit in range(8 * len(data)):
+            bad = bytearray(data)
+            bad[bit // 8] ^= 1 << (bit % 8)
+            assert codec.verify_crc(frame_id, bytes(bad)) is False
 
 
 @SETTINGS
