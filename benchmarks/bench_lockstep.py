@@ -1,6 +1,6 @@
 """Lockstep tick cost against bare bus transport, and its scaling with N robots.
 
-*Lockstep*: ``hil.runner.run_lockstep`` on the in-process virtual bus (plant node,
+*Lockstep*: ``hil.run.lockstep.run_lockstep`` on the in-process virtual bus (plant node,
 N controller nodes, supervisor and monitor; every frame through python-can), timed
 per tick from the end of tick 1 to the end of the last tick, so set-up (codec,
 nodes, buses) and the summary are left out. Two variants: the default run
@@ -13,7 +13,7 @@ the same frames per tick with the same ids and DLCs, sent by the same bus
 instances in the same order, received with the same ``hil.bus.drain`` pattern
 (each controller drains and answers Sync with its MotorCmd [+ Status], then the
 plant and the monitor drain) — and no codec, controller, plant or telemetry. The
-schedule comes from ``hil.busload.scenario_frames`` (the same prediction
+schedule comes from ``hil.design.busload.scenario_frames`` (the same prediction
 ``pvfc-hil busload --verify-counts`` checks against a real run's CAN log), and the
 bare loop's frame count is compared with the run's.
 

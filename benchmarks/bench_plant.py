@@ -1,4 +1,4 @@
-"""Plant step (``hil.plant.CooperativePlant.step``) in µs, for N = 2, 4, 8 robots.
+"""Plant step (``hil.emulator.plant.CooperativePlant.step``) in µs, for N = 2, 4, 8 robots.
 
 One step integrates one control period with ``timing.plant_substeps`` RK4 steps, i.e.
 4 · substeps evaluations of the equations of motion. The baseline, measured in the same

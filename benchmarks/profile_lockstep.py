@@ -11,7 +11,7 @@ total is a little above ``bench_lockstep.py``'s.
 ``--sample``: runs a lockstep run of ``seed_circle`` (or its N-robot variant) under ``py-spy``
 (a sampling profiler outside the process: no per-call overhead, so the shares are
 not skewed toward call-heavy code) and splits the samples inside
-``hil.runner.run_lockstep`` by what the runner called (transport, controller
+``hil.run.lockstep.run_lockstep`` by what the runner called (transport, controller
 nodes, plant node, telemetry, …) and, one level down, by what those called.
 Shares are of the samples inside the tick loop; multiply by a measured tick cost
 (``bench_lockstep.py``) for µs per tick. Without py-spy it falls back to
