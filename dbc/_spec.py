@@ -55,6 +55,7 @@ class MessageKind(enum.StrEnum):
     STATUS = "Status"
     TIMING = "Timing"
     LATENCY = "Latency"
+    POSE = "Pose"
 
     @property
     def per_robot(self) -> bool:
@@ -70,6 +71,7 @@ _PER_ROBOT = frozenset(
         MessageKind.STATUS,
         MessageKind.TIMING,
         MessageKind.LATENCY,
+        MessageKind.POSE,
     }
 )
 
@@ -94,6 +96,7 @@ SCHEMA: Mapping[MessageKind, tuple[frozenset[str], bool]] = MappingProxyType(
             frozenset({"ExecP50", "ExecP99", "LatencyP50", "LatencyP99"}),
             False,
         ),
+        MessageKind.POSE: (frozenset({"X", "Y", "Heading", "AgeMs"}), True),
     }
 )
 
@@ -618,6 +621,7 @@ def build_specs(db: Any, source: str) -> tuple[tuple[MessageSpec, ...], int]:
         ("sensor (Odometry, Force)", ids(MessageKind.ODOMETRY, MessageKind.FORCE)),
         ("MotorCmd", ids(MessageKind.MOTOR_CMD)),
         ("Status", ids(MessageKind.STATUS)),
+        ("Pose", ids(MessageKind.POSE)),
     ]
     for (_, higher), (_, lower) in itertools.pairwise(tiers):
         worst_high = max(higher, key=lambda s: s.frame_id)
@@ -627,7 +631,7 @@ def build_specs(db: Any, source: str) -> tuple[tuple[MessageSpec, ...], int]:
                 best_low.name,
                 f"priority order violated: id 0x{best_low.frame_id:03X} must be greater than "
                 f"0x{worst_high.frame_id:03X} ({worst_high.name}); required "
-                "Supervisor < Sync < sensors < MotorCmd < Status (lower id = higher priority)",
+                "Supervisor < Sync < sensors < MotorCmd < Status < Pose (lower id = higher priority)",
             )
 
     for kind, signal_name in ROBOT_MASKS:

@@ -140,6 +140,8 @@ def scenario_frames(
     max_dbc = codec.max_robots
     frames = []
     for kind in MessageKind:
+        if kind is K.POSE:
+            continue  # sent only by a pose sensor; no shipped scenario has one yet
         every = ticks_between(codec, kind, T_s)
         if kind in PER_TICK_KINDS:
             period = T

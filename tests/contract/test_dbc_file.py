@@ -29,7 +29,7 @@ EXPECTED = [
 
 
 def test_strict_load_with_cantools(cantools_db: cantools.database.can.Database) -> None:
-    assert len(cantools_db.messages) == 4 + 6 * 8
+    assert len(cantools_db.messages) == 4 + 7 * 8
     assert [n.name for n in cantools_db.nodes] == [
         "Supervisor",
         "Plant",
@@ -111,7 +111,7 @@ def test_e2e_data_ids_unique(cantools_db: cantools.database.can.Database) -> Non
         for m in cantools_db.messages
         if "E2EDataID" in m.dbc.attributes
     ]
-    assert len(data_ids) == 3 + 4 * 8
+    assert len(data_ids) == 3 + 5 * 8
     assert len(set(data_ids)) == len(data_ids)
 
 
