@@ -631,7 +631,8 @@ def build_specs(db: Any, source: str) -> tuple[tuple[MessageSpec, ...], int]:
                 best_low.name,
                 f"priority order violated: id 0x{best_low.frame_id:03X} must be greater than "
                 f"0x{worst_high.frame_id:03X} ({worst_high.name}); required "
-                "Supervisor < Sync < sensors < MotorCmd < Status < Pose (lower id = higher priority)",
+                "Supervisor < Sync < sensors < MotorCmd < Status < Pose "
+                "(lower id = higher priority)",
             )
 
     for kind, signal_name in ROBOT_MASKS:

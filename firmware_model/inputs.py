@@ -73,6 +73,7 @@ class NodeCounters:
     rejected: Counter[str] = field(default_factory=Counter)
     ticks: int = 0
     saturated_ticks: int = 0
+    gate_reacquisitions: int = 0  # the odometry gate started afresh after a timeout
 
 
 class Inputs:
@@ -135,6 +136,11 @@ class Inputs:
         # a stream may be held for hold_cycles of its DBC cycle, counted in control ticks
         per_cycle = max(1, math.ceil(codec.cycle_time_s(K.ODOMETRY) / fw.T_s - 1e-9))
         self.max_hold_ticks = fw.hold_cycles * per_cycle
+        #: SYNC ticks a frame may be ahead of the last before it needs confirming (SYNCs lost)
+        self.max_sync_jump = self.max_hold_ticks + 1
+        #: an odometry gate reference older than this judges nothing (s): the hold budget and
+        #: half a period more, so the stream's timeout (the node stops) always comes first
+        self.gate_memory_s = (self.max_hold_ticks + 1.5) * fw.T_s
         self.counters = NodeCounters()
         self.on_torque_off: Callable[[float], None] | None = None
         self.reset()
@@ -149,6 +155,7 @@ class Inputs:
         self.supervisor_t: float | None = None
         self.plant_t: float | None = None
         self.last_sync: int | None = None
+        self._sync_candidate: int | None = None
         self._ticks_acc = [0, 0]
         self._ticks_last: tuple[int, int] | None = None
         self._wheels = (0.0, 0.0)
@@ -220,15 +227,7 @@ class Inputs:
                 return None
             self.force.pending, self.force.pending_t = values, now
         elif kind is K.SYNC:
-            tick = int(values["Tick"])
-            if self.last_sync is not None and tick <= self.last_sync:
-                # an old or repeated tick (late, reordered): answering it would
-                # put a stale command on the bus
-                self.counters.rejected["stale_sync"] += 1
-                self.latch.raise_(FaultFlag.E2E_SEQUENCE, now)
-                return None
-            self.last_sync = tick
-            return tick
+            return self._sync(int(values["Tick"]), now)
         elif kind is K.SUPERVISOR:
             if int(values["TargetMask"]) & self.mask_bit:
                 self.supervisor = SupervisorCommand(int(values["Command"]))
@@ -240,6 +239,36 @@ class Inputs:
         return None
 
     # ------------------------------------------------------ plausibility
+    def _sync(self, tick: int, now: float) -> int | None:
+        """The tick of a valid SYNC, or ``None`` when it is stale or an implausible jump.
+
+        An old or repeated tick (late, reordered) would have the node answer with a stale
+        command. A tick further ahead than ``max_sync_jump`` (more SYNCs lost than the hold
+        budget allows) is not taken on its own word either — a single CRC-valid frame with
+        a far-future tick would otherwise make every genuine SYNC after it look stale and
+        silence the node for good. It is accepted only when its successor confirms it
+        (two consecutive ticks: the plant really moved on).
+        """
+        last = self.last_sync
+        if last is not None and tick <= last:
+            self.counters.rejected["stale_sync"] += 1
+            self.latch.raise_(FaultFlag.E2E_SEQUENCE, now)
+            return None
+        if last is not None and tick > last + self.max_sync_jump:
+            confirmed = self._sync_candidate is not None and tick == self._sync_candidate + 1
+            if not confirmed:
+                self._sync_candidate = tick
+                self.counters.rejected["sync_jump"] += 1
+                self.latch.raise_(FaultFlag.IMPLAUSIBLE, now)
+                return None
+        self._sync_candidate = None
+        self.last_sync = tick
+        return tick
+
+    def reset_gate(self) -> None:
+        """Forget the odometry gate's reference (a supervisor RESET: start judging afresh)."""
+        self._odo_ref = None
+
     def _odometry_plausible(self, v: dict[str, float], now: float) -> bool:
         """Innovation gate on the wheel speeds a new odometry frame implies.
 
@@ -259,8 +288,16 @@ class Inputs:
             return True
         c0, t0, vr0, vl0 = ref
         dt = now - t0
+        if dt > self.gate_memory_s:
+            # nothing accepted for longer than the hold budget: the stream has timed out
+            # (the node stopped), and a reference that old judges nothing — start afresh
+            self._odo_ref = (cur, now, None, None)
+            self.counters.gate_reacquisitions += 1
+            return True
         if dt <= 0.0:
-            return True  # a second frame in the same tick: E2E judges it
+            # a second frame in the same tick (a SYNC was lost): judged over one frame
+            # period, the least time two frames can be apart — not waved through
+            dt = self.fw.T_s
         half = self.ticks_max >> 1
         k = TWO_PI * self.model.wheel_radius / self.fw.wheel_counts_per_rev
         vr = ((cur[0] - c0[0] + half) % self.ticks_max - half) * k / dt

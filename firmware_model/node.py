@@ -223,6 +223,7 @@ class ControllerNode:
         if act.clear_faults:
             self.latch.clear()
             self.outputs.limiter.reset()
+            self.inputs.reset_gate()
         if act.clear_require_reset:
             self.require_reset = False
         if act.entered_run:
