@@ -15,13 +15,14 @@
 
 from __future__ import annotations
 
+import errno
 import logging
 from collections.abc import Callable
 from typing import Any
 
 import can
 
-from firmware_model.errors import NodeInitializationError
+from firmware_model.errors import NodeInitializationError, NodeOperationError
 
 log = logging.getLogger(__name__)
 
@@ -33,6 +34,27 @@ KERNEL_FILTERING = frozenset({"socketcan"})
 
 #: Interfaces that can keep the timestamp the sender stamped.
 TIMESTAMP_PRESERVING = frozenset({"virtual", "remote"})
+
+
+#: errno values with which SocketCAN says the interface is down or gone (``ip link set
+#: DEV down``, ``ip link del DEV``, a USB adapter unplugged).
+BUS_DOWN_ERRNOS = frozenset({errno.ENETDOWN, errno.ENODEV, errno.ENXIO})
+
+
+class BusDownError(NodeOperationError):
+    """The CAN interface went down (or away) under a running node: it can neither send nor
+    receive. The message is one line naming the node, the channel and the OS error."""
+
+
+def is_bus_down(e: BaseException) -> bool:
+    """Whether ``e`` (a python-can error or an ``OSError``) says the interface is down."""
+    cur: BaseException | None = e
+    while cur is not None:
+        code = cur.errno if isinstance(cur, OSError) else getattr(cur, "error_code", None)
+        if code in BUS_DOWN_ERRNOS:
+            return True
+        cur = cur.__cause__
+    return False
 
 
 def can_filters(ids: frozenset[int] | set[int]) -> list[dict[str, int | bool]]:
@@ -124,6 +146,13 @@ class BusPort:
     receive is logged and waits ``timeout`` (via ``sleep``) so a broken bus
     does not spin the loop. Every frame sent or received goes to ``record``.
 
+    An interface that goes down (:func:`is_bus_down`: ``ENETDOWN``, ``ENODEV``,
+    ``ENXIO``) is not waited out: :attr:`down` keeps why (one line), a send
+    counts it like any failed send, and every receive from then on raises
+    :class:`BusDownError` — the daemon's loop ends there and its ``finally``
+    closes its log and writes its report. Sends never raise, so the shutdown
+    frames of that ``finally`` are only counted as failed.
+
     Parameters
     ----------
     bus : can.BusABC
@@ -149,6 +178,13 @@ class BusPort:
         self.frames_sent = 0
         self.frames_received = 0
         self.send_errors = 0
+        #: why the interface is down (one line), once a send or receive said so
+        self.down: str | None = None
+
+    def _went_down(self, what: str, e: Exception) -> None:
+        if self.down is None:
+            channel = getattr(self.bus, "channel_info", None) or "the bus"
+            self.down = f"{self.name}: CAN interface down ({channel}): {what}: {e}"
 
     def send(self, frames: list[can.Message], stamp: float | None = None) -> None:
         """Send ``frames`` (stamped with ``stamp`` when given)."""
@@ -157,9 +193,11 @@ class BusPort:
                 m.timestamp = stamp
             try:
                 self.bus.send(m)
-            except can.CanError as e:
+            except (can.CanError, OSError) as e:
                 self.send_errors += 1
-                if self.send_errors == 1:
+                if is_bus_down(e):
+                    self._went_down("send", e)
+                elif self.send_errors == 1:
                     log.warning("%s: send failed: %s", self.name, e)
                 continue
             self.frames_sent += 1
@@ -167,10 +205,21 @@ class BusPort:
                 self.record(m)
 
     def recv(self, timeout: float) -> can.Message | None:
-        """The next frame within ``timeout`` (s), or ``None``."""
+        """The next frame within ``timeout`` (s), or ``None``.
+
+        Raises
+        ------
+        BusDownError
+            The interface is down (said by this receive or an earlier send).
+        """
+        if self.down is not None:
+            raise BusDownError(self.down)
         try:
             msg = self.bus.recv(timeout=timeout)
-        except can.CanError as e:
+        except (can.CanError, OSError) as e:
+            if is_bus_down(e):
+                self._went_down("receive", e)
+                raise BusDownError(self.down) from e
             log.warning("%s: receive failed: %s", self.name, e)
             self.sleep(timeout)
             return None

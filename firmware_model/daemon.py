@@ -246,7 +246,7 @@ class ControllerDaemon:
             if self._rt is not None:
                 restore_realtime(self._rt)
             if self.end_reason == "running":
-                self.end_reason = "error"
+                self.end_reason = "bus_down" if self.port.down else "error"
             stamp = self.opts.wall() if self.opts.mode == "realtime" else None
             self._send(self.node.shutdown_frames(t_end), stamp)
             self.close()
@@ -380,6 +380,7 @@ class ControllerDaemon:
             "frames_received": self.port.frames_received,
             "frames_sent": self.port.frames_sent,
             "send_errors": self.port.send_errors,
+            "bus_down": self.port.down,
             "plant_timeouts": self.plant_timeouts,
             "accepted": c.accepted,
             "ignored_foreign": c.ignored_foreign,

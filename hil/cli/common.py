@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import argparse
 
+# a daemon died (3), or lost its CAN interface mid-run (4): defined with the launcher
+from hil.daemons.launch import EXIT_BUS_DOWN as EXIT_BUS_DOWN
+from hil.daemons.launch import EXIT_DAEMON_DIED as EXIT_DAEMON_DIED
+
 #: Bad input (scenario, DBC, option): one line on stderr, this status.
 EXIT_USAGE = 2
 #: The command ran but its verdict failed (unstable run, loop below margins).

@@ -11,11 +11,19 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import sys
 import threading
 from pathlib import Path
 from typing import Any
 
-from hil.cli.common import EXIT_USAGE, EXIT_VERDICT, positive_float, positive_int
+from hil.cli.common import (
+    EXIT_BUS_DOWN,
+    EXIT_DAEMON_DIED,
+    EXIT_USAGE,
+    EXIT_VERDICT,
+    positive_float,
+    positive_int,
+)
 
 
 def _cpu_list(text: str) -> list[int]:
@@ -212,6 +220,7 @@ def _bus(args: argparse.Namespace, filters: list[dict[str, Any]] | None = None) 
 # ----------------------------------------------------------------- commands
 def _cmd_controller(args: argparse.Namespace) -> int:
     from dbc import load_file as load_dbc
+    from firmware_model.bus import BusDownError
     from firmware_model.daemon import ControllerDaemon, DaemonOptions, install_stop_signals
     from firmware_model.node import ControllerNode
 
@@ -233,7 +242,17 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     bus = _bus(args, filters)
     try:
         daemon = ControllerDaemon(scn, args.robot, bus, codec=codec, opts=opts, stop=stop)
-        rep = daemon.run()
+        try:
+            rep = daemon.run()
+        except BusDownError as e:
+            port = daemon.port
+            print(
+                f"pvfc-hil: error: {e}; stopped with motors off and zero torque, but could "
+                f"not send it ({port.send_errors} frames unsent: the motor driver's watchdog "
+                "cuts the torque); CAN log and report written",
+                file=sys.stderr,
+            )
+            return EXIT_BUS_DOWN
     finally:
         bus.shutdown()
         restore()
@@ -242,6 +261,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
 
 def _cmd_plant(args: argparse.Namespace) -> int:
     from dbc import load_file as load_dbc
+    from firmware_model.bus import BusDownError
     from firmware_model.daemon import install_stop_signals
     from hil.daemons.plant import PlantDaemon, PlantOptions
 
@@ -262,7 +282,15 @@ def _cmd_plant(args: argparse.Namespace) -> int:
     bus = _bus(args)
     try:
         daemon = PlantDaemon(scn, bus, codec=codec, opts=opts, stop=stop)
-        rep = daemon.run()
+        try:
+            rep = daemon.run()
+        except BusDownError as e:
+            print(
+                f"pvfc-hil: error: {e}; stopped after {daemon.ticks_done} ticks with the "
+                "emulated motors off; CAN log and report written",
+                file=sys.stderr,
+            )
+            return EXIT_BUS_DOWN
     finally:
         bus.shutdown()
         restore()
@@ -274,9 +302,7 @@ def _cmd_plant(args: argparse.Namespace) -> int:
 
 
 def _cmd_launch(args: argparse.Namespace) -> int:
-    import sys
-
-    from hil.daemons.launch import EXIT_DAEMON_DIED, run_launch
+    from hil.daemons.launch import run_launch
     from hil.daemons.merge import merge_run
 
     scn = _setup(args)
@@ -328,7 +354,7 @@ def _cmd_launch(args: argparse.Namespace) -> int:
     )
     if status != 0:
         print(f"pvfc-hil: error: {launch.describe_failures()}", file=sys.stderr)
-        return EXIT_DAEMON_DIED
+        return EXIT_BUS_DOWN if status == EXIT_BUS_DOWN else EXIT_DAEMON_DIED
     if not (out / "plant.json").exists():
         print("pvfc-hil: error: the plant wrote no results", file=sys.stderr)
         return EXIT_DAEMON_DIED

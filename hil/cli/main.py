@@ -15,8 +15,9 @@ from typing import NoReturn
 
 from config import ConfigError
 from dbc import DbcError
+from firmware_model.bus import BusDownError
 from firmware_model.errors import NodeError
-from hil.cli.common import EXIT_USAGE
+from hil.cli.common import EXIT_BUS_DOWN, EXIT_USAGE
 from hil.errors import HilError
 
 #: One module per subcommand; each has ``register(subparsers)``.
@@ -57,6 +58,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         for line in str(e).splitlines():
             print(f"pvfc-hil: error: {line}", file=sys.stderr)
         return EXIT_USAGE
+    except BusDownError as e:  # before NodeError: not bad input
+        print(f"pvfc-hil: error: {e}", file=sys.stderr)
+        return EXIT_BUS_DOWN
     except (DbcError, HilError, NodeError) as e:
         print(f"pvfc-hil: error: {e}", file=sys.stderr)
         return EXIT_USAGE

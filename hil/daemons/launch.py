@@ -4,10 +4,13 @@ Start order: the python-can-remote server when asked (bound to 127.0.0.1 on
 a free port, serving a ``virtual`` bus), then every controller (each writes a
 ready file once it listens on the bus), then the plant — so no controller
 misses tick 0 of a lockstep run. The launcher then supervises: a daemon that
-exits non-zero ends the launch (the others get SIGTERM) with
-:data:`EXIT_DAEMON_DIED`; SIGINT/SIGTERM to the launcher are forwarded to
-every daemon. When the plant is done, lockstep controllers finish by
-themselves (they know the last tick) and realtime ones get SIGTERM. Finally
+exits non-zero ends the launch (the others get :data:`FAIL_GRACE_S` to
+exit by themselves, then SIGTERM, and are waited for) with
+:data:`EXIT_DAEMON_DIED`, or :data:`EXIT_BUS_DOWN` when every failed
+daemon exited with it (the CAN interface went down);
+SIGINT/SIGTERM to the launcher are forwarded to every daemon. When the
+plant is done, lockstep controllers finish by themselves (they know the
+last tick) and realtime ones get SIGTERM. Finally
 the plant's and controllers' files are merged into ``telemetry.csv`` and
 ``summary.json`` (:func:`hil.plant_daemon.merge_run`).
 
@@ -30,6 +33,12 @@ from typing import IO, Any
 
 #: Exit status of ``launch`` when a daemon died (exited non-zero or never got ready).
 EXIT_DAEMON_DIED = 3
+#: Exit status of a daemon whose CAN interface went down mid-run, and of ``launch`` when
+#: that is why every failed daemon failed.
+EXIT_BUS_DOWN = 4
+
+#: After one daemon failed: how long the others may take to exit by themselves (s).
+FAIL_GRACE_S = 2.0
 
 
 @dataclass
@@ -140,6 +149,8 @@ class Launch:
         ]
         self.plant = Daemon("plant", [*base, "plant", *common, *plant_extra], out_dir / "plant.log")
         self.failed: list[str] = []
+        #: exit status of each daemon that exited non-zero
+        self.codes: dict[str, int] = {}
         self.signalled: int | None = None
         self._stop = threading.Event()
 
@@ -168,7 +179,16 @@ class Launch:
             self._stop_all(signal.SIGTERM)
             for d in self.daemons:
                 d.close()
-        return EXIT_DAEMON_DIED if self.failed else 0
+        return self.exit_status()
+
+    def exit_status(self) -> int:
+        """0; :data:`EXIT_BUS_DOWN` when every failed daemon exited with it; else
+        :data:`EXIT_DAEMON_DIED`."""
+        if not self.failed:
+            return 0
+        if self.codes and set(self.codes.values()) == {EXIT_BUS_DOWN}:
+            return EXIT_BUS_DOWN
+        return EXIT_DAEMON_DIED
 
     def _await_ready(self, poll_s: float) -> None:
         deadline = time.monotonic() + self.ready_timeout_s
@@ -196,7 +216,13 @@ class Launch:
                 code = d.poll()
                 if code is not None and code != 0:
                     self.failed.append(f"{d.name} exited {code}")
+                    self.codes[d.name] = code
             if self.failed:
+                # what failed one daemon (its bus went down) often fails the others too:
+                # they get FAIL_GRACE_S to say so themselves, then SIGTERM, and are waited for
+                self._await_exit(FAIL_GRACE_S, poll_s)
+                self._stop_all(signal.SIGTERM)
+                self._collect(stopped_by_us=True)
                 return
             if self.plant.poll() == 0:
                 if self.mode == "realtime":
@@ -213,17 +239,38 @@ class Launch:
         for d in self.daemons:
             d.signal(sig)
 
-    def _collect(self, timeout_s: float = 5.0) -> None:
+    def _await_exit(self, timeout_s: float, poll_s: float) -> None:
+        """Up to ``timeout_s`` for every daemon to exit; records those that failed."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            running = False
+            for d in self.daemons:
+                code = d.poll()
+                if d.proc is not None and code is None:
+                    running = True
+                elif code not in (None, 0) and d.name not in self.codes:
+                    self.failed.append(f"{d.name} exited {code}")
+                    self.codes[d.name] = code
+            if not running:
+                return
+            time.sleep(poll_s)
+
+    def _collect(self, timeout_s: float = 5.0, *, stopped_by_us: bool = False) -> None:
+        """Wait for every daemon; with ``stopped_by_us`` (the launch is ending on a failure)
+        one that died of the SIGTERM sent to it is stopped, not failed."""
         deadline = time.monotonic() + timeout_s
         for d in self.daemons:
-            if d.proc is None:
+            if d.proc is None or d.name in self.codes:
                 continue
             code = d.wait(max(deadline - time.monotonic(), 0.0))
             if code is None:
                 d.kill()
                 self.failed.append(f"{d.name} did not exit within {timeout_s} s of SIGTERM")
+            elif stopped_by_us and code == -signal.SIGTERM:
+                continue
             elif code != 0:
                 self.failed.append(f"{d.name} exited {code}")
+                self.codes[d.name] = code
 
     def describe_failures(self) -> str:
         lines = []

@@ -288,7 +288,7 @@ class PlantDaemon:
             if self._rt is not None:
                 restore_realtime(self._rt)
             if self.end_reason == "running":
-                self.end_reason = "error"
+                self.end_reason = "bus_down" if self.port.down else "error"
             for d in self.plant.drivers:  # the emulated motors stop with the emulator
                 d.enabled = False
             self.recorder.close()
@@ -483,6 +483,7 @@ class PlantDaemon:
             "frames_received": self.port.frames_received,
             "frames_recorded": self.recorder.count,
             "send_errors": self.port.send_errors,
+            "bus_down": self.port.down,
             "lost_ticks": self.lost_ticks,
             "rejected": dict(self.plant.counters.rejected),
             "robots": {
