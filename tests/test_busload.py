@@ -363,3 +363,25 @@ def test_the_documented_rate_choice_matches_the_analysis(
         scn = config.with_overrides(seed, {"timing.control_rate_hz": rate})
         u = bl.busload(scn, codec).utilization
         assert f"≈ {round(100 * float(u))} %" in bl.RATE_CHOICE
+
+
+def test_average_load_counts_nominal_bits(seed: config.Scenario, codec: dbc.Codec) -> None:
+    """The average figure: 47 + 8·DLC bit times per frame (no stuff bits, canbusload -i)."""
+    for n in range(9):
+        assert tm.nominal_frame_bits(n) == 47 + 8 * n < tm.frame_bits(n)
+        assert tm.nominal_frame_bits(n, extended_id=True) == 67 + 8 * n
+    with pytest.raises(ValueError, match="dlc"):
+        tm.nominal_frame_bits(9)
+    report = bl.busload(seed, codec)
+    # by hand, in bit times at 1 Mbit/s:
+    #   per 2 ms tick: Sync 95 + 2·(Odometry 111 + Force 95 + MotorCmd 95) = 697
+    #   20 ms: 2·Status 111 + PlantStatus 103 = 325
+    #   100 ms: Supervisor 79 + 2·(Timing 111 + Latency 111) + PlantTiming 111 = 634
+    assert report.average_utilization == Fraction(697, 2000) + Fraction(325, 20_000) + Fraction(
+        634, 100_000
+    )
+    assert report.lockstep_average_utilization == report.average_utilization - Fraction(
+        5 * 111, 100_000
+    )
+    data = report.to_dict()
+    assert data["average_utilization"] == pytest.approx(0.37109)

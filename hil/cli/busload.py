@@ -27,7 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "busload",
         help="worst-case CAN utilization and frame response times of a scenario",
         description="Worst-case bus utilization (worst-case bit stuffing, C = 55 + 10·n bit "
-        "times per 11-bit frame) and worst-case response time of every frame (revised CAN "
+        "times per 11-bit frame), the average load (no stuff bits, 47 + 8·n) and worst-case "
+        "response time of every frame (revised CAN "
         "response-time analysis of Davis, Burns, Bril & Lukkien 2007: blocking, queuing "
         "jitter, busy period with every instance checked; D = T) from the DBC and the "
         "scenario's control rate; the most robots one bus carries at that rate; optionally a "
@@ -214,6 +215,10 @@ def _print(report: BusLoad, out: dict[str, Any], file: Any = None) -> None:
         f"utilization (worst case): {100 * out['utilization']:.2f} % of the bus, limit "
         f"{100 * report.limit:g} %: {verdict} (frames a lockstep run sends: "
         f"{100 * out['lockstep_utilization']:.2f} %)\n"
+    )
+    w(
+        f"average load (nominal, no stuff bits): {100 * out['average_utilization']:.2f} % "
+        f"(lockstep frames: {100 * out['lockstep_average_utilization']:.2f} %)\n"
     )
     n_bad = sum(not r["schedulable"] for r in out["frames"])
     tight = report.tightest

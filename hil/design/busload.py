@@ -28,7 +28,14 @@ import can
 import config
 from config import Scenario
 from dbc import Codec, MessageKind
-from hil.design.timing import Frame, FrameResult, analyse, frame_bits, utilization
+from hil.design.timing import (
+    Frame,
+    FrameResult,
+    analyse,
+    average_utilization,
+    frame_bits,
+    utilization,
+)
 
 K = MessageKind
 
@@ -295,6 +302,11 @@ class BusLoad:
         Worst-case utilization of all frames.
     lockstep_utilization : Fraction
         Worst-case utilization of the frames a lockstep run sends.
+    average_utilization : Fraction
+        Nominal (average) load of all frames: each at its period, no stuff bits
+        (what ``canbusload -i`` measures on a run that keeps its rate).
+    lockstep_average_utilization : Fraction
+        The same for the frames a lockstep run sends.
     max_robots : int
         Most robots this rate and bit rate carry within the limit with every frame
         schedulable, capped by the DBC's robots.
@@ -315,6 +327,8 @@ class BusLoad:
     max_robots: int
     max_robots_analytic: int
     dbc_max_robots: int
+    average_utilization: Fraction = Fraction(0)
+    lockstep_average_utilization: Fraction = Fraction(0)
     notes: tuple[str, ...] = field(default=())
 
     @property
@@ -351,6 +365,8 @@ class BusLoad:
             "limit": self.limit,
             "utilization": float(self.utilization),
             "lockstep_utilization": float(self.lockstep_utilization),
+            "average_utilization": float(self.average_utilization),
+            "lockstep_average_utilization": float(self.lockstep_average_utilization),
             "within_limit": self.within_limit,
             "all_schedulable": self.all_schedulable,
             "ok": self.ok,
@@ -448,6 +464,9 @@ def busload(
         "(no offsets between plant, controllers and supervisor), D = T.",
         "Supervisor is also sent at once when its command changes (a team STOP): one extra "
         "frame per change, outside the periodic model.",
+        "Average: every frame at its period without stuff bits (47 + 8·n bit times), what "
+        "canbusload -i measures; the payloads' real stuff bits add a few per frame "
+        "(canbusload -e).",
     ]
     if scn.n_robots > codec.max_robots:
         notes.append(
@@ -463,6 +482,10 @@ def busload(
         results=results,
         utilization=utilization(frames, bitrate),
         lockstep_utilization=utilization([f for f in frames if f.in_lockstep], bitrate),
+        average_utilization=average_utilization(frames, bitrate),
+        lockstep_average_utilization=average_utilization(
+            [f for f in frames if f.in_lockstep], bitrate
+        ),
         max_robots=min(analytic, codec.max_robots),
         max_robots_analytic=analytic,
         dbc_max_robots=codec.max_robots,

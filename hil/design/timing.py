@@ -164,6 +164,35 @@ def utilization(frames: Sequence[Frame], bitrate: int) -> Fraction:
     ) or Fraction(0)
 
 
+def nominal_frame_bits(dlc: int, *, extended_id: bool = False) -> int:
+    """Length of a data frame without stuff bits, interframe space included (bit times).
+
+    SOF, arbitration, control, data, CRC, delimiters, ACK, EOF and the 3-bit
+    interframe space: ``47 + 8 s`` (11-bit id) or ``67 + 8 s`` (29-bit id) — what
+    can-utils' ``canbusload -i`` counts per frame (its default, worst case, is
+    :func:`frame_bits`; ``-e`` counts the stuff bits of the actual payload).
+
+    Raises
+    ------
+    ValueError
+        If ``dlc`` is not 0..8 (classical CAN).
+    """
+    frame_bits(dlc, extended_id=extended_id)  # the same checks
+    return (67 if extended_id else 47) + 8 * dlc
+
+
+def average_utilization(frames: Sequence[Frame], bitrate: int) -> Fraction:
+    """Nominal (average) bus load ``Σ L_m / T_m``: each frame at its period, without stuff bits.
+
+    Stuff bits depend on the payload: between none (this figure) and the worst case of
+    :func:`utilization`; a real payload adds a few per frame.
+    """
+    return sum(
+        (Fraction(nominal_frame_bits(f.dlc, extended_id=f.extended_id)) / (f.period_s * bitrate))
+        for f in frames
+    ) or Fraction(0)
+
+
 def _ceil_div(a: int, b: int) -> int:
     return -(-a // b)
 
