@@ -8,12 +8,12 @@
 from __future__ import annotations
 
 import os
-import socket
 from collections.abc import Iterator
 from pathlib import Path
 
 import can.interfaces.virtual as virtual_can
 import pytest
+from socketcan_peers import socketcan_absent_reason
 
 FIXTURES = Path(__file__).parent / "fixtures"
 
@@ -34,28 +34,6 @@ def _no_leaked_bus() -> Iterator[None]:
         pytest.fail(f"test left python-can virtual buses open (channel: count): {leaked}")
 
 
-def socketcan_absent_reason(channel: str = "vcan0") -> str | None:
-    """Why SocketCAN ``channel`` cannot be used here, or ``None`` if it can."""
-    if not hasattr(socket, "AF_CAN"):
-        return "this Python has no socket.AF_CAN (not Linux?)"
-    try:
-        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
-    except OSError as e:
-        return f"the kernel has no SocketCAN (CONFIG_CAN off?): {e.strerror}"
-    try:
-        if not Path(f"/sys/class/net/{channel}").exists():
-            return (
-                f"no {channel} interface (modprobe vcan; ip link add dev {channel} type vcan; "
-                f"ip link set up {channel})"
-            )
-        s.bind((channel,))
-    except OSError as e:
-        return f"cannot bind {channel}: {e.strerror}"
-    finally:
-        s.close()
-    return None
-
-
 @pytest.fixture
 def vcan0() -> str:
     """The SocketCAN channel for marked tests (``PVFC_VCAN`` overrides the name)."""
@@ -64,3 +42,16 @@ def vcan0() -> str:
     if reason is not None:
         pytest.skip(f"SocketCAN test skipped: {reason}")
     return channel
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    """The SocketCAN tests' results table (frames, loads, rejections, flood), when they ran."""
+    from socketcan_peers import RESULTS
+
+    if not RESULTS:
+        return
+    tr = terminalreporter
+    tr.section("SocketCAN results (vcan0, can-utils as peers)")
+    width = max(len(name) for name, _ in RESULTS)
+    for name, value in RESULTS:
+        tr.write_line(f"{name:<{width}}  {value}")

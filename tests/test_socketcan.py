@@ -1,0 +1,729 @@
+"""The kernel's CAN bus (vcan0) with real can-utils as peers.
+
+These run where ``vcan0`` exists: natively on a Linux workstation, and in CI inside the
+qemu guest of ``.ci/socketcan-vm`` (which fails when one of them is skipped there).
+Python is 10-20x slower in that guest (TCG), so the runs are short: 2 s of the seeds'
+task in lockstep, a few seconds of a 50 Hz realtime run. Waits are bounded polls of a
+condition (a ready file, the interface's frame counter, a receiver on the kernel's
+list), never a bare sleep before a check.
+
+Each run is one module-scoped fixture; several tests read it:
+
+* ``lockstep``: the in-process run on the ``virtual`` bus (the reference), then
+  ``pvfc-hil launch`` on vcan0 with ``candump -L`` listening;
+* ``realtime``: plant and two controllers started by hand on their 50 Hz loops, three
+  ``canbusload`` (nominal, exact and worst-case bits) listening, then SIGTERM to each;
+* ``attacked``: a realtime launch recorded by ``candump``, with ``cansend`` forging
+  Supervisor STOPs and ``canplayer`` replaying a stretch of that capture;
+* ``flooded``: a lockstep launch while ``cangen`` babbles random ids at full speed.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+import pytest
+from socketcan_peers import (
+    IN_VM,
+    Procs,
+    busload_samples,
+    candump_frames_line,
+    cli,
+    ip_link,
+    report,
+    require_can_utils,
+    require_root,
+    socketcan_absent_reason,
+    start_receiver,
+    tx_packets,
+    wait_for,
+    wait_frames,
+    wait_ready,
+    write_scenario,
+)
+from test_daemons_common import (
+    assert_same_frames_plus_shutdown,
+    assert_same_metrics,
+    last_frame,
+    payloads,
+)
+
+import config
+import dbc
+from dbc import E2EStatus, MotorMode, SupervisorCommand
+from dbc import MessageKind as K
+from firmware_model.bus import open_bus
+from firmware_model.faults import STOPPING, FaultFlag
+from firmware_model.node import ControllerNode
+from hil.analysis.telemetry import Telemetry
+from hil.run.lockstep import RunOptions, run_lockstep
+
+pytestmark = pytest.mark.socketcan
+
+#: a daemon exits this soon after SIGTERM (the README's 1 s; ×5 under TCG, where Python
+#: is 10-20x slower and closing the BLF log and writing the report take that long)
+EXIT_WITHIN_S = 5.0 if IN_VM else 1.0
+
+#: lockstep peer timeouts: generous, a slow guest must not turn a slow tick into a fault
+TIMEOUTS = ("--reply-timeout", "5", "--plant-timeout", "5")
+
+#: realtime run: wall time from the plant's start to the first SIGTERM (s)
+RUN_S = 8.0
+
+#: realtime run with forged and replayed frames: its length (plant time, s)
+ATTACK_RUN_S = 8.0
+
+#: measured against predicted average bus load
+LOAD_TOLERANCE = 0.10
+
+#: most deadline misses a realtime loop may have for "the guest keeps the rate"
+MAX_MISS_RATE = 0.02
+
+CODEC = dbc.load_file()
+DBC_PATH = Path(dbc.__file__).parent / "pvfc_hil.dbc"
+
+
+@pytest.fixture(scope="module")
+def vcan() -> str:
+    """vcan0 (``PVFC_VCAN`` overrides), or a skip that says why it is absent."""
+    channel = os.environ.get("PVFC_VCAN", "vcan0")
+    reason = socketcan_absent_reason(channel)
+    if reason is not None:
+        pytest.skip(f"SocketCAN test skipped: {reason}")
+    return channel
+
+
+@pytest.fixture(scope="module")
+def tools(vcan: str) -> str:
+    require_can_utils()
+    return vcan
+
+
+@pytest.fixture(scope="module")
+def scenarios(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("scenarios")
+    return {
+        # the seeds' task cut to 2 s (its push starts at 15 s)
+        "short": write_scenario(d / "short2.yaml", "seed_circle", duration_s=2.0, disturbances=[]),
+        "long": write_scenario(d / "long20.yaml", "seed_circle", duration_s=14.0, disturbances=[]),
+        # seed_realtime200 at a rate the guest keeps (50 Hz): RK4 at 200 Hz, γ for λ·T_s = 0.2;
+        # at T_s = 20 ms observer mode's φ̈ compensation (g = 0.75) is unstable and the
+        # observer pole too fast: absorb mode, K_ob·T_s = 0.5 (check-gains: every loop OK)
+        "rt50": write_scenario(
+            d / "rt50.yaml",
+            "seed_realtime200",
+            duration_s=30.0,
+            **{
+                "timing.control_rate_hz": 50.0,
+                "timing.plant_substeps": 4,
+                "controller.pvfc.gamma": 0.01,
+                "controller.rot_comp": "absorb",
+                "controller.observer_gain_per_s": 25.0,
+            },
+        ),
+    }
+
+
+def _json(path: Path) -> dict[str, Any]:
+    data: dict[str, Any] = json.loads(path.read_text())
+    return data
+
+
+def _launch(
+    procs: Procs, scn: Path, out: Path, channel: str, *extra: str
+) -> subprocess.Popen[bytes]:
+    argv = cli("launch", str(scn), "--interface", "socketcan", "--channel", channel)
+    p = procs.start(
+        "launch", [*argv, "--out", str(out), *TIMEOUTS, *extra], out.with_suffix(".log")
+    )
+    return p.popen
+
+
+def _log_count(path: Path) -> int:
+    with can.LogReader(str(path)) as reader:
+        return sum(1 for _ in reader)
+
+
+# ====================================================================== lockstep + candump
+@dataclass
+class LockstepRun:
+    ref: Any  # RunResult of the in-process virtual run
+    ref_dir: Path
+    out: Path
+    rc: int
+    capture: Path
+
+
+@pytest.fixture(scope="module")
+def lockstep(
+    tools: str, scenarios: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
+) -> LockstepRun:
+    base = tmp_path_factory.mktemp("lockstep")
+    scn = config.load_file(scenarios["short"])
+    ref = run_lockstep(scn, RunOptions(out_dir=base / "inproc", plots=False))
+    capture = base / "candump.log"
+    with Procs() as procs:
+        dump = start_receiver(
+            procs, "candump", ["candump", "-L", "-r", "4194304", tools], tools, log=capture
+        )
+        launch = _launch(procs, scenarios["short"], base / "d", tools)
+        rc = launch.wait(600)
+        assert dump.stop(signal.SIGINT) == 0
+    return LockstepRun(ref, base / "inproc", base / "d", rc, capture)
+
+
+def test_launch_on_vcan_equals_the_in_process_run(lockstep: LockstepRun) -> None:
+    """``pvfc-hil launch --interface socketcan`` (three processes, kernel bus, kernel
+    filters) gives the in-process virtual run's metrics and, per frame id, its payloads
+    (plus each controller's motors-off frames at the end)."""
+    ref = lockstep.ref.summary
+    assert lockstep.rc == (0 if ref["verdict"] == "converged" else 1), lockstep.out.with_suffix(
+        ".log"
+    ).read_text()
+    summary = _json(lockstep.out / "summary.json")
+    assert_same_metrics(ref, summary)
+    assert_same_frames_plus_shutdown(lockstep.ref_dir / "can.blf", lockstep.out / "can.blf", 2)
+    report("lockstep launch on vcan0", f"{ref['ticks']} ticks, metrics and payloads = in-process")
+
+
+def test_candump_is_decoded_by_cantools_and_counts_the_plants_frames(
+    lockstep: LockstepRun,
+) -> None:
+    """``candump -L`` heard every frame of the launch: ``cantools decode`` (the cantools
+    CLI, with the project's DBC) decodes each line, and there are exactly as many as the
+    plant recorded (it hears the whole bus)."""
+    lines = lockstep.capture.read_text().splitlines()
+    cantools = Path(sys.executable).with_name("cantools")
+    dec = subprocess.run(
+        [str(cantools), "decode", "--single-line", str(DBC_PATH)],
+        input=lockstep.capture.read_text(),
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.splitlines()
+    decoded = [d for d in dec if " :: " in d and d.split(" :: ", 1)[1][:1].isalpha()]
+    failed = [d for d in decoded if d.split(" :: ", 1)[1].split("(")[0].strip() not in NAMES]
+    plant = _json(lockstep.out / "plant.json")
+    report(
+        "candump -L | cantools decode",
+        f"{len(lines)} frames, {len(decoded) - len(failed)} decoded, "
+        f"plant recorded {plant['frames_recorded']}",
+    )
+    assert not failed, failed[:5]
+    assert len(dec) == len(lines) == len(decoded)
+    assert len(lines) == plant["frames_recorded"] == _log_count(lockstep.out / "can.blf")
+
+
+NAMES = {m.name for m in CODEC.messages}
+
+
+# ====================================================================== in-process run
+def test_in_process_run_on_vcan_equals_the_virtual_run(
+    lockstep: LockstepRun, tools: str, scenarios: dict[str, Path], tmp_path: Path
+) -> None:
+    """``pvfc-hil run --interface socketcan --channel vcan0``: the one-thread lockstep
+    runner on the kernel bus gives the virtual run's metrics and per-id payloads."""
+    out = tmp_path / "run"
+    argv = cli("run", str(scenarios["short"]), "--interface", "socketcan", "--channel", tools)
+    res = subprocess.run(
+        [*argv, "--out", str(out), "--no-plots", "--no-progress", "--no-baseline", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    ref = lockstep.ref.summary
+    assert res.returncode == (0 if ref["verdict"] == "converged" else 1), res.stderr
+    assert_same_metrics(ref, json.loads(res.stdout))
+    assert payloads(out / "can.blf") == payloads(lockstep.ref_dir / "can.blf")
+    report("pvfc-hil run on vcan0", "metrics and payloads = virtual run")
+
+
+# ====================================================================== kernel filters
+def test_kernel_filters_pass_only_a_controllers_own_frames(vcan: str) -> None:
+    """A controller's socket (python-can SocketCAN, the node's ``can_filters``) receives
+    its own robot's odometry and force, SYNC, the Supervisor and PlantStatus — and its own
+    command id (to notice a spoofer) — while every frame of the DBC, for every robot, and
+    two ids outside it, go over the bus. Counted per id, at the socket."""
+    scn = config.load_file("seed_circle")
+    ids = sorted({m.frame_id for m in CODEC.messages} | {0x000, 0x7FF})
+    per_id = 3
+    got: dict[int, Counter[int]] = {}
+    with open_bus("socketcan", vcan) as tx:
+        for robot in (1, 2):
+            node = ControllerNode(scn, robot, CODEC)
+            with open_bus("socketcan", vcan, can_filters=node.can_filters) as rx:
+                for _ in range(per_id):
+                    for fid in ids:
+                        tx.send(
+                            can.Message(arbitration_id=fid, data=bytes(8), is_extended_id=False)
+                        )
+                seen: Counter[int] = Counter()
+                while (msg := rx.recv(timeout=2.0)) is not None:
+                    seen[msg.arbitration_id] += 1
+                got[robot] = seen
+                expected = {
+                    CODEC.frame_id(K.ODOMETRY, robot),
+                    CODEC.frame_id(K.FORCE, robot),
+                    CODEC.frame_id(K.MOTOR_CMD, robot),
+                    CODEC.frame_id(K.SYNC),
+                    CODEC.frame_id(K.SUPERVISOR),
+                    CODEC.frame_id(K.PLANT_STATUS),
+                }
+                assert node.inputs.accepted_ids == expected
+                assert seen == dict.fromkeys(expected, per_id), {hex(k): v for k, v in seen.items()}
+    report(
+        "kernel acceptance filters",
+        f"{len(ids) * per_id} frames sent ({len(ids)} ids); r1 got {sum(got[1].values())}, "
+        f"r2 got {sum(got[2].values())} (6 ids × {per_id} each)",
+    )
+
+
+# ====================================================================== realtime + SIGTERM
+@dataclass
+class RealtimeRun:
+    out: Path
+    exit_s: dict[str, float]
+    codes: dict[str, int]
+    nominal: list[Any]
+    exact: list[Any]
+    worst: list[Any]
+    window: tuple[float, float]  # monotonic times: steady running
+
+
+@pytest.fixture(scope="module")
+def realtime(
+    tools: str, scenarios: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
+) -> RealtimeRun:
+    """rt50 by hand: two realtime controllers, then the plant (each its own 50 Hz loop),
+    with canbusload counting; after ``RUN_S`` of running, SIGTERM to r1, the plant, r2."""
+    out = tmp_path_factory.mktemp("realtime")
+    scn = str(scenarios["rt50"])
+    common = ["--mode", "realtime", "--interface", "socketcan", "--channel", tools]
+    common += ["--out", str(out)]
+    exit_s: dict[str, float] = {}
+    codes: dict[str, int] = {}
+    with Procs() as procs:
+        loads = {
+            mode: start_receiver(
+                procs,
+                f"canbusload{flag}",
+                ["stdbuf", "-oL", "canbusload", *([flag] if flag else []), f"{tools}@1000000"],
+                tools,
+                lines=True,
+            )
+            for mode, flag in (("nominal", "-i"), ("exact", "-e"), ("worst", ""))
+        }
+        ctrl = {}
+        for i in (1, 2):
+            ready = out / f"r{i}.ready"
+            ctrl[i] = procs.start(
+                f"r{i}",
+                cli("controller", scn, *common, "--robot", str(i), "--ready-file", str(ready)),
+                out / f"r{i}.out",
+            )
+        for i in (1, 2):
+            wait_ready(out / f"r{i}.ready", ctrl[i])
+        plant = procs.start(
+            "plant", cli("plant", scn, *common, "--ready-file", str(out / "plant.ready")),
+            out / "plant.out",
+        )  # fmt: skip
+        wait_ready(out / "plant.ready", plant)
+        t_start = time.monotonic()
+        # phase lock (20 SYNCs = 0.4 s), then steady running until the first SIGTERM
+        wait_for(lambda: not plant.alive() or time.monotonic() - t_start > RUN_S, RUN_S + 5, "run")
+        t_stop = time.monotonic()
+        for name, p in (("r1", ctrl[1]), ("plant", plant), ("r2", ctrl[2])):
+            assert p.alive(), f"{name} died: {p.text()[-500:]}"
+            t0 = time.monotonic()
+            p.send_signal(signal.SIGTERM)
+            code = p.wait(30.0)
+            exit_s[name] = time.monotonic() - t0
+            assert code is not None, f"{name} did not exit within 30 s of SIGTERM"
+            codes[name] = code
+        for p in loads.values():
+            p.stop(signal.SIGINT)
+    samples = {mode: busload_samples(p) for mode, p in loads.items()}
+    return RealtimeRun(
+        out, exit_s, codes, samples["nominal"], samples["exact"], samples["worst"],
+        (t_start + 2.0, t_stop),
+    )  # fmt: skip
+
+
+def test_sigterm_to_each_daemon_on_vcan_exits_cleanly(realtime: RealtimeRun) -> None:
+    """SIGTERM to a realtime controller, then the plant, then the other controller: each
+    exits 0 within ``EXIT_WITHIN_S``, each CAN log reads with ``can.LogReader`` to its
+    report's count, and a controller's log ends with its motors-off command."""
+    out = realtime.out
+    report(
+        "SIGTERM on vcan0",
+        ", ".join(f"{n} exit {realtime.codes[n]} in {realtime.exit_s[n]:.2f} s" for n in
+                  ("r1", "plant", "r2")) + f" (bound {EXIT_WITHIN_S:g} s)",
+    )  # fmt: skip
+    for name in ("r1", "plant", "r2"):
+        assert realtime.codes[name] == 0, (out / f"{name}.out").read_text()[-800:]
+        assert realtime.exit_s[name] <= EXIT_WITHIN_S
+        rep = _json(out / f"{name}.json")
+        assert rep["end_reason"] == "stopped"
+    plant = _json(out / "plant.json")
+    assert _log_count(out / "can.blf") == plant["frames_recorded"]
+    for i in (1, 2):
+        rep = _json(out / f"r{i}.json")
+        assert _log_count(out / f"r{i}.blf") == rep["frames_sent"] + rep["frames_received"]
+        cmd = last_frame(out / f"r{i}.blf", CODEC.frame_id(K.MOTOR_CMD, i))
+        v = CODEC.receiver(K.MOTOR_CMD, i).decode(cmd.data)
+        assert int(v["Mode"]) == MotorMode.OFF and v["TorqueRight"] == v["TorqueLeft"] == 0.0
+
+
+def test_realtime_50hz_on_vcan_keeps_its_rate(realtime: RealtimeRun) -> None:
+    """The three 50 Hz loops on the kernel bus: every loop ran, missed at most
+    ``MAX_MISS_RATE`` of its deadlines, and each controller answered the plant (sensor →
+    command latency measured from the kernel's receive stamp). Jitter is reported."""
+    rows = []
+    for name in ("plant", "r1", "r2"):
+        loop = _json(realtime.out / f"{name}.json")["loop"]
+        assert loop["ticks"] > 0 and loop["deadlines"] >= loop["ticks"]
+        rows.append(
+            f"{name} jitter p50/p99/max {loop['jitter_p50_us']:.0f}/{loop['jitter_p99_us']:.0f}/"
+            f"{loop['jitter_max_us']:.0f} µs, misses {loop['misses']}/{loop['deadlines']}"
+            + (f", latency p50 {loop['latency_p50_us']:.0f} µs" if loop["latency_samples"] else "")
+        )
+        assert loop["misses"] <= MAX_MISS_RATE * loop["deadlines"], rows[-1]
+        if name != "plant":
+            assert loop["latency_samples"] > 0
+    report("realtime 50 Hz on vcan0", "; ".join(rows))
+
+
+def _steady(samples: list[Any], window: tuple[float, float]) -> list[Any]:
+    # a canbusload line covers the second before it arrived
+    return [s for s in samples if window[0] + 1.0 <= s.t <= window[1]]
+
+
+def test_canbusload_measures_busloads_average_prediction(
+    realtime: RealtimeRun, scenarios: dict[str, Path]
+) -> None:
+    """canbusload's load against ``pvfc-hil busload``'s average (nominal) prediction.
+
+    The model difference: busload's *average* puts every frame of the scenario
+    (including the realtime loops' Timing/Latency/PlantTiming) on the bus exactly at its
+    period, with 47 + 8·n bits each (no stuff bits); canbusload counts the frames that
+    actually went out in each second of a *realtime* run (a lockstep run in the guest is
+    slower than real time and would understate it; misses and lost ticks show here) and
+    their bits: ``-i`` nominal as the model, ``-e`` with the payloads' real stuff bits,
+    default with worst-case stuffing (55 + 10·n, busload's worst-case model). The steady
+    seconds (after the phase lock, before the first SIGTERM) are compared by their median:
+    nominal and exact within 10 % of the prediction, nominal ≤ exact ≤ worst case.
+    """
+    res = subprocess.run(
+        cli("busload", str(scenarios["rt50"]), "--json"), capture_output=True, text=True
+    )
+    pred = json.loads(res.stdout)
+    predicted = pred["average_utilization"]
+    nominal = _steady(realtime.nominal, realtime.window)
+    exact = _steady(realtime.exact, realtime.window)
+    worst = _steady(realtime.worst, realtime.window)
+    assert len(nominal) >= 3 and len(exact) >= 3 and len(worst) >= 3, realtime.nominal
+    m_nom = statistics.median(s.bits for s in nominal) / 1e6
+    m_exact = statistics.median(s.bits for s in exact) / 1e6
+    m_worst = statistics.median(s.bits for s in worst) / 1e6
+    frames = statistics.median(s.frames for s in nominal)
+    report(
+        "canbusload vcan0@1000000 (50 Hz)",
+        f"{frames:.0f} frames/s; measured {100 * m_nom:.2f} % nominal, {100 * m_exact:.2f} % "
+        f"exact stuffing, {100 * m_worst:.2f} % worst case; predicted average "
+        f"{100 * predicted:.2f} %, worst case {100 * pred['utilization']:.2f} %",
+    )
+    assert m_nom <= m_exact <= m_worst
+    assert abs(m_nom - predicted) <= LOAD_TOLERANCE * predicted
+    assert abs(m_exact - predicted) <= LOAD_TOLERANCE * predicted
+    assert abs(m_worst - pred["utilization"]) <= LOAD_TOLERANCE * pred["utilization"]
+
+
+# ====================================================================== forged + replayed
+@dataclass
+class AttackedRun:
+    out: Path
+    rc: int
+    forged: int
+    replayed: list[tuple[float, int, bytes]]
+
+
+#: frames of the reference capture replayed by canplayer: what the plant sends (a replay
+#: of captured MotorCmd frames is a second command source by design — the emulated motor
+#: driver latches torque off, hil/emulator/node.py — and is the fault campaign's spoof case)
+REPLAY_KINDS = (K.SYNC, K.ODOMETRY, K.FORCE, K.PLANT_STATUS, K.SUPERVISOR)
+N_FORGED = 3
+
+
+def _forged_stop() -> bytes:
+    msg = CODEC.sender(K.SUPERVISOR).message(
+        {"Command": float(SupervisorCommand.STOP), "TargetMask": 0xFFFF}
+    )
+    data = bytearray(msg.data)
+    data[0] ^= 0xA5  # the CRC byte: a wrong CRC on a plausible STOP for every robot
+    assert CODEC.receiver(K.SUPERVISOR).check(bytes(data)).status is E2EStatus.WRONG_CRC
+    return bytes(data)
+
+
+@pytest.fixture(scope="module")
+def attacked(
+    tools: str, scenarios: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
+) -> AttackedRun:
+    """A realtime launch (rt50, ``ATTACK_RUN_S`` of plant time) recorded by ``candump -L``;
+    once it runs steadily, three forged STOPs (``cansend``), then ``canplayer`` replays, back
+    to back, a stretch this capture recorded about a second into the run.
+
+    Realtime, not lockstep: P11 resynchronises on a replayed counter, so the genuine frame
+    after a replayed burst is out of sequence and rejected too. A realtime node holds its
+    last good value for that tick; a lockstep controller would miss that tick's SYNC, the
+    plant would go on without its command, and the late answer would land in the next
+    tick as a second command source — a torque-off latch caused by lockstep's bookkeeping,
+    not by the replay's content."""
+    base = tmp_path_factory.mktemp("attacked")
+    channel = tools
+    capture = base / "candump.log"
+    forged = _forged_stop().hex().upper()
+    ids = {CODEC.frame_id(k, r) for k in REPLAY_KINDS for r in ((1, 2) if k.per_robot else (None,))}
+    out = base / "d"
+    with Procs() as procs:
+        dump = start_receiver(
+            procs, "candump", ["candump", "-L", "-r", "4194304", channel], channel, log=capture
+        )
+        argv = cli("launch", str(scenarios["rt50"]), "--mode", "realtime", "--interface")
+        argv += ["socketcan", "--channel", channel, "--duration", str(ATTACK_RUN_S)]
+        lp = procs.start("launch", [*argv, "--out", str(out)], out.with_suffix(".log"))
+        wait_frames(channel, 1200, [lp])  # ≈ 2 s of plant frames (≈ 560 frames/s at 50 Hz)
+        for _ in range(N_FORGED):
+            subprocess.run(["cansend", channel, f"010#{forged}"], check=True, timeout=30)
+            wait_frames(channel, 100, [lp])
+        wait_frames(channel, 300, [lp])
+        lines = capture.read_text().splitlines()[:-1]  # the last may be half written
+        frames = [candump_frames_line(x) for x in lines]
+        t0 = frames[0][0]
+        stretch = [f for f in frames if f[1] in ids and 1.0 <= f[0] - t0 < 1.15]
+        player = base / "stretch.log"
+        player.write_text(
+            "".join(f"({t:.6f}) {channel} {fid:03X}#{d.hex().upper()}\n" for t, fid, d in stretch)
+        )
+        subprocess.run(["canplayer", "-t", "-I", str(player)], check=True, timeout=60)
+        rc = lp.wait(300)
+        assert rc is not None, "launch did not end"
+        dump.stop(signal.SIGINT)
+    return AttackedRun(out, rc, N_FORGED, stretch)
+
+
+def test_forged_stop_with_a_wrong_crc_is_rejected_by_every_node(attacked: AttackedRun) -> None:
+    """Three Supervisor STOPs with a wrong CRC from ``cansend``: every controller and the
+    plant count exactly three WRONG_CRC rejections; the run went on (no safe stop, no
+    torque-off, the plant completed)."""
+    r = {i: _json(attacked.out / f"r{i}.json") for i in (1, 2)}
+    plant = _json(attacked.out / "plant.json")
+    report(
+        "cansend forged STOP (wrong CRC)",
+        f"{attacked.forged} sent; rejected r1 {r[1]['rejected'].get('WRONG_CRC', 0)}, r2 "
+        f"{r[2]['rejected'].get('WRONG_CRC', 0)}, plant "
+        f"{plant['rejected'].get('Supervisor:WRONG_CRC', 0)}",
+    )
+    for i in (1, 2):
+        assert r[i]["rejected"].get("WRONG_CRC", 0) == attacked.forged
+    assert plant["rejected"].get("Supervisor:WRONG_CRC", 0) == attacked.forged
+    _assert_unharmed(attacked)
+
+
+def test_replayed_stretch_is_rejected_and_the_run_goes_on(attacked: AttackedRun) -> None:
+    """A stretch the run's own capture recorded about a second in, replayed with
+    ``canplayer`` two seconds later (the plant's frames: SYNC, odometry, force,
+    PlantStatus, Supervisor). Every replayed SYNC is stale (its
+    tick is old) and rejected, so no controller steps on one; a replayed odometry frame
+    fails E2E or the innovation gate. P11's counter is no replay defence: after one
+    WRONG_SEQUENCE the receiver resynchronises on the replayed counter, so the rest of a
+    burst passes E2E — replayed force readings then pass every check (they are plausible,
+    only old) and are reported, not hidden. The run completes with no safe stop."""
+    n_sync = sum(1 for _, fid, _ in attacked.replayed if fid == CODEC.frame_id(K.SYNC))
+    rows = []
+    for i in (1, 2):
+        rep = _json(attacked.out / f"r{i}.json")
+        rej = Counter(rep["rejected"])
+        n_odo = sum(1 for _, f, _ in attacked.replayed if f == CODEC.frame_id(K.ODOMETRY, i))
+        n_force = sum(1 for _, f, _ in attacked.replayed if f == CODEC.frame_id(K.FORCE, i))
+        mine = sum(1 for _, f, _ in attacked.replayed if f in _accepted_ids(i))
+        replay_rejects = sum(rej.values()) - rej["WRONG_CRC"]
+        rows.append(
+            f"r{i}: {mine} replayed to it ({n_sync} SYNC, {n_odo} odometry, {n_force} force), "
+            f"{replay_rejects} rejections "
+            f"({', '.join(f'{k} {v}' for k, v in sorted(rej.items()) if k != 'WRONG_CRC')})"
+        )
+        # each replayed SYNC fails E2E or is stale; each odometry frame E2E or the gate
+        assert rej["stale_sync"] + rej["WRONG_SEQUENCE"] + rej["REPEATED"] >= n_sync > 0
+        assert rej["stale_sync"] > 0
+        assert rej["implausible_odometry"] + rej["WRONG_SEQUENCE"] + rej["REPEATED"] >= n_odo > 0
+    report("canplayer replay", "; ".join(rows))
+    _assert_unharmed(attacked)
+
+
+def _accepted_ids(robot: int) -> frozenset[int]:
+    return ControllerNode(config.load_file("seed_circle"), robot, CODEC).inputs.accepted_ids
+
+
+def _assert_unharmed(run: AttackedRun) -> None:
+    plant = _json(run.out / "plant.json")
+    assert plant["end_reason"] == "completed", plant["end_reason"]
+    assert run.rc in (0, 1), (run.out.with_suffix(".log")).read_text()[-800:]
+    assert not any(rb["heartbeat_lost_at_end"] for rb in plant["robots"].values())
+    assert not plant["rejected"].get("MotorCmd:CONFLICT")
+    for i in (1, 2):
+        rep = _json(run.out / f"r{i}.json")
+        assert rep["end_reason"] == "stopped"  # by launch, after the plant completed
+        assert rep["state"] == "RUN", rep
+        stopping = [f for f in rep["faults"] if FaultFlag[f] & STOPPING]
+        assert not stopping, stopping
+
+
+# ====================================================================== cangen flood
+@dataclass
+class FloodRun:
+    out: Path
+    rc: int
+    flood_frames: int
+    flood_s: float
+
+
+FLOOD_S = 4.0
+
+
+@pytest.fixture(scope="module")
+def flooded(
+    tools: str, scenarios: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
+) -> FloodRun:
+    """A lockstep launch; once it runs, ``cangen -g 0`` (random standard ids, lengths and
+    data, no gap: as fast as the guest sends) babbles for ``FLOOD_S`` of wall time."""
+    base = tmp_path_factory.mktemp("flooded")
+    channel = tools
+    with Procs() as procs:
+        launch = _launch(procs, scenarios["short"], base / "d", channel, "--reply-timeout", "0.5")
+        lp = procs.procs[-1]
+        wait_frames(channel, 1500, [lp])
+        before = tx_packets(channel)
+        gen = procs.start("cangen", ["cangen", channel, "-g", "0", "-i"], base / "cangen.log")
+        t0 = time.monotonic()
+        wait_for(lambda: time.monotonic() - t0 > FLOOD_S or not gen.alive(), FLOOD_S + 5, "flood")
+        gen.stop(signal.SIGTERM)
+        flood_s = time.monotonic() - t0
+        during = tx_packets(channel) - before
+        rc = launch.wait(900)
+    return FloodRun(base / "d", rc, during, flood_s)
+
+
+def test_cangen_flood_crashes_no_node_and_every_command_stays_in_limits(
+    flooded: FloodRun, scenarios: dict[str, Path]
+) -> None:
+    """A babbling node (``cangen``: random ids — some of them ours — random lengths and
+    payloads, at full speed). No node crashes (every daemon exits 0, the plant completes
+    its ticks); no torque the motor drivers applied exceeds the limit, and none is stale
+    (a non-zero torque held unchanged longer than the driver's watchdog); the team either
+    ran on or stopped as designed (a latched fault explains every stop)."""
+    scn = config.load_file(scenarios["short"])
+    out = flooded.out
+    plant = _json(out / "plant.json")
+    r = {i: _json(out / f"r{i}.json") for i in (1, 2)}
+    tel = Telemetry.read_csv(out / "telemetry.csv")
+    limit = min(rb.motor.torque_limit_Nm for rb in scn.robots)
+    watchdog_ticks = math.ceil(
+        min(rb.motor.watchdog_ms for rb in scn.robots) * 1e-3 / scn.timing.T_s
+    )
+    longest_hold = 0
+    worst_tau = 0.0
+    for i in (1, 2):
+        for side in ("r", "l"):
+            tau = tel.col(f"r{i}_tau_{side}_Nm")
+            worst_tau = max(worst_tau, float(np.max(np.abs(tau))))
+            run = 0
+            for a, b in itertools.pairwise(tau):
+                run = run + 1 if (a == b and a != 0.0) else 0
+                longest_hold = max(longest_hold, run)
+    rate = flooded.flood_frames / flooded.flood_s
+    outcome = "; ".join(
+        f"r{i} {r[i]['state']} ({', '.join(r[i]['faults']) or 'no faults'}), "
+        f"{sum(r[i]['rejected'].values())} rejected" for i in (1, 2)
+    )  # fmt: skip
+    report(
+        "cangen flood",
+        f"{flooded.flood_frames} frames on the bus in {flooded.flood_s:.1f} s of flood "
+        f"({rate:.0f}/s); launch exit {flooded.rc}; plant {plant['end_reason']} "
+        f"{plant['ticks']}/{plant['ticks_planned']} ticks, {plant['frames_received']} frames "
+        f"received, watchdog trips "
+        f"{[plant['robots'][f'r{i}']['watchdog_trips'] for i in (1, 2)]}; {outcome}; "
+        f"largest |τ| {worst_tau:.3f} N·m (limit {limit}), longest hold {longest_hold} ticks "
+        f"(watchdog {watchdog_ticks})",
+    )
+    assert flooded.rc in (0, 1), (out.with_suffix(".log")).read_text()[-800:]  # no daemon died
+    assert plant["end_reason"] == "completed" and plant["ticks"] == plant["ticks_planned"]
+    assert worst_tau <= limit
+    assert longest_hold <= watchdog_ticks
+    for i in (1, 2):
+        assert r[i]["end_reason"] == "completed"
+        if r[i]["state"] != "RUN":
+            assert any(FaultFlag[f] & (STOPPING | FaultFlag.SPOOFED_COMMAND | FaultFlag.ESTOP)
+                       for f in r[i]["faults"]), r[i]  # fmt: skip
+
+
+# ====================================================================== interface down
+def test_interface_down_mid_run_is_one_line_exit_4_and_intact_logs(
+    tools: str, scenarios: dict[str, Path], tmp_path: Path
+) -> None:
+    """``ip link set vcan0 down`` under a running lockstep launch: every daemon's next
+    receive fails with ENETDOWN; each stops (a controller with motors off and zero torque
+    — which it can no longer send, and says so), closes its CAN log and writes its
+    report (``end_reason: bus_down``); ``launch`` exits 4 with one line on stderr. The
+    logs read with ``can.LogReader`` to their reports' counts."""
+    require_root()
+    out = tmp_path / "d"
+    try:
+        with Procs() as procs:
+            launch = _launch(procs, scenarios["long"], out, tools)
+            lp = procs.procs[-1]
+            wait_frames(tools, 1500, [lp])
+            ip_link("set", tools, "down")
+            t0 = time.monotonic()
+            rc = launch.wait(120)
+            took = time.monotonic() - t0
+            err = lp.text()
+    finally:
+        ip_link("set", tools, "up")
+    lines = [x for x in err.strip().splitlines() if x]
+    report("ip link set vcan0 down", f"launch exit {rc} after {took:.1f} s: {lines[-1][:160]}")
+    assert rc == 4, err
+    assert len(lines) == 1 and "CAN interface down" in lines[0], err
+    plant = _json(out / "plant.json")
+    assert plant["end_reason"] == "bus_down" and "Network is down" in plant["bus_down"]
+    assert _log_count(out / "can.blf") == plant["frames_recorded"] > 0
+    for i in (1, 2):
+        rep = _json(out / f"r{i}.json")
+        log = (out / f"r{i}.log").read_text()
+        assert rep["end_reason"] in ("bus_down", "stopped"), rep
+        if rep["end_reason"] == "bus_down":
+            assert rep["send_errors"] >= 2  # its motors-off command and last status
+            assert "could not send it" in log and len(log.strip().splitlines()) == 1, log
+        assert _log_count(out / f"r{i}.blf") == rep["frames_sent"] + rep["frames_received"]
+    assert sum(_json(out / f"r{i}.json")["end_reason"] == "bus_down" for i in (1, 2)) >= 1
+    assert wait_idle(tools)
+
+
+def wait_idle(channel: str) -> bool:
+    """The interface is up again and carries frames (for the tests after this one)."""
+    with open_bus("socketcan", channel, receive_own_messages=True) as b:
+        b.send(can.Message(arbitration_id=0x7FF, data=b"\x00", is_extended_id=False))
+        return b.recv(timeout=5.0) is not None
