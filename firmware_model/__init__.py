@@ -4,7 +4,7 @@ Inputs checked (E2E counter/CRC, timeouts, ranges) → the cooperative law of
 ``controller/`` once per tick → limits → encoded command and status frames.
 """
 
-from firmware_model.errors import NodeError, NodeInitializationError
+from firmware_model.errors import NodeError, NodeInitializationError, NodeOperationError
 from firmware_model.faults import FaultFlag
 from firmware_model.node import ControllerNode
 
@@ -13,4 +13,5 @@ __all__ = [
     "FaultFlag",
     "NodeError",
     "NodeInitializationError",
+    "NodeOperationError",
 ]

@@ -310,6 +310,7 @@ class ControllerDaemon(DaemonBase):
             "frames_received": self.port.frames_received,
             "frames_sent": self.port.frames_sent,
             "send_errors": self.port.send_errors,
+            "bus_down": self.port.down,
             "plant_timeouts": self.plant_timeouts,
             "accepted": c.accepted,
             "ignored_foreign": c.ignored_foreign,

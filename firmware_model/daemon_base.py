@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
+from firmware_model.bus import BusPort
 from firmware_model.errors import NodeInitializationError
 from firmware_model.reports import json_safe
 from firmware_model.scheduler import (
@@ -108,6 +109,9 @@ class DaemonOptions:
 class DaemonBase:
     """One node on a real bus until its run ends or ``stop`` is set.
 
+    Subclasses set :attr:`port` (their :class:`~firmware_model.bus.BusPort`) in their
+    constructor.
+
     Parameters
     ----------
     name : str
@@ -117,6 +121,9 @@ class DaemonBase:
     stop : threading.Event, optional
         Set it to end the run cleanly (signal handlers do).
     """
+
+    #: the daemon's connection to the bus: send/receive, counters, "interface down"
+    port: BusPort
 
     def __init__(self, name: str, opts: DaemonOptions, stop: threading.Event | None = None) -> None:
         opts.check()
@@ -150,7 +157,7 @@ class DaemonBase:
                 restore_realtime(self._rt)
                 self._rt = None
             if self.end_reason == "running":
-                self.end_reason = "error"
+                self.end_reason = "bus_down" if self.port.down else "error"
             try:
                 self._shutdown()
             finally:
@@ -194,6 +201,7 @@ class DaemonBase:
         """What the daemon did (JSON-serialisable: non-finite values are ``None``)."""
         out: dict[str, Any] = {"mode": self.opts.mode, "end_reason": self.end_reason}
         out.update(self._report_fields())
+        out["bus_down"] = self.port.down
         out["wall_time_s"] = self.wall_s
         if self.loop is not None:
             out["loop"] = self.loop.report()

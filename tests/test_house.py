@@ -110,7 +110,11 @@ def test_errors_follow_python_cans_tree() -> None:
 
     raised = {"HilError", "HilInitializationError", "HilTimeoutError"}
     assert {n for n in dir(he) if n.endswith("Error")} == raised
-    assert {n for n in dir(fe) if n.endswith("Error")} == {"NodeError", "NodeInitializationError"}
+    assert {n for n in dir(fe) if n.endswith("Error")} == {
+        "NodeError",
+        "NodeInitializationError",
+        "NodeOperationError",  # raised as BusDownError when a daemon's interface goes down
+    }
 
 
 # --------------------------------------------------------------------------- resources

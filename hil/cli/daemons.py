@@ -12,13 +12,21 @@ import argparse
 import contextlib
 import json
 import logging
+import sys
 import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from firmware_model.reports import write_json
-from hil.cli.common import EXIT_USAGE, EXIT_VERDICT, positive_float, positive_int
+from hil.cli.common import (
+    EXIT_BUS_DOWN,
+    EXIT_DAEMON_DIED,
+    EXIT_USAGE,
+    EXIT_VERDICT,
+    positive_float,
+    positive_int,
+)
 
 
 def _cpu_list(text: str) -> list[int]:
@@ -228,6 +236,7 @@ def _stop_signals(stop: threading.Event) -> Iterator[None]:
 # ----------------------------------------------------------------- commands
 def _cmd_controller(args: argparse.Namespace) -> int:
     from dbc import load_file as load_dbc
+    from firmware_model.bus import BusDownError
     from firmware_model.daemon import ControllerDaemon, ControllerOptions
     from firmware_model.node import ControllerNode
 
@@ -246,12 +255,24 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     filters = ControllerNode(scn, args.robot, codec).can_filters  # checks --robot too
     stop = threading.Event()
     with _stop_signals(stop), _bus(args, filters) as bus:
-        rep = ControllerDaemon(scn, args.robot, bus, codec=codec, opts=opts, stop=stop).run()
+        daemon = ControllerDaemon(scn, args.robot, bus, codec=codec, opts=opts, stop=stop)
+        try:
+            rep = daemon.run()
+        except BusDownError as e:
+            port = daemon.port
+            print(
+                f"pvfc-hil: error: {e}; stopped with motors off and zero torque, but could "
+                f"not send it ({port.send_errors} frames unsent: the motor driver's watchdog "
+                "cuts the torque); CAN log and report written",
+                file=sys.stderr,
+            )
+            return EXIT_BUS_DOWN
     return 0 if rep["end_reason"] in ("completed", "stopped") else 1
 
 
 def _cmd_plant(args: argparse.Namespace) -> int:
     from dbc import load_file as load_dbc
+    from firmware_model.bus import BusDownError
     from hil.daemons.plant import PlantDaemon, PlantOptions
 
     scn = _setup(args)
@@ -269,7 +290,15 @@ def _cmd_plant(args: argparse.Namespace) -> int:
     stop = threading.Event()
     with _stop_signals(stop), _bus(args) as bus:
         daemon = PlantDaemon(scn, bus, codec=codec, opts=opts, stop=stop)
-        rep = daemon.run()
+        try:
+            rep = daemon.run()
+        except BusDownError as e:
+            print(
+                f"pvfc-hil: error: {e}; stopped after {daemon.ticks_done} ticks with the "
+                "emulated motors off; CAN log and report written",
+                file=sys.stderr,
+            )
+            return EXIT_BUS_DOWN
     print(
         f"plant: {rep['end_reason']} after {rep['ticks']} ticks, {rep['frames_sent']} frames sent; "
         f"verdict (bus-derived energies) {daemon.summary.get('verdict')}"
@@ -278,9 +307,7 @@ def _cmd_plant(args: argparse.Namespace) -> int:
 
 
 def _cmd_launch(args: argparse.Namespace) -> int:
-    import sys
-
-    from hil.daemons.launch import EXIT_DAEMON_DIED, run_launch
+    from hil.daemons.launch import run_launch
     from hil.daemons.merge import merge_run
 
     scn = _setup(args)
@@ -332,7 +359,7 @@ def _cmd_launch(args: argparse.Namespace) -> int:
     )
     if status != 0:
         print(f"pvfc-hil: error: {launch.describe_failures()}", file=sys.stderr)
-        return EXIT_DAEMON_DIED
+        return EXIT_BUS_DOWN if status == EXIT_BUS_DOWN else EXIT_DAEMON_DIED
     if not (out / "plant.json").exists():
         print("pvfc-hil: error: the plant wrote no results", file=sys.stderr)
         return EXIT_DAEMON_DIED

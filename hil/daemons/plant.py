@@ -319,6 +319,7 @@ class PlantDaemon(DaemonBase):
             "frames_received": self.port.frames_received,
             "frames_recorded": self.recorder.count,
             "send_errors": self.port.send_errors,
+            "bus_down": self.port.down,
             "lost_ticks": self.lost_ticks,
             "rejected": dict(self.plant.counters.rejected),
             "robots": {
