@@ -301,6 +301,19 @@ class E2EReceiver:
         self._row = _INITIAL_ROW
         self._last = None
 
+    def mark(self) -> tuple[object, int | None]:
+        """The counter state now, for :meth:`rewind`."""
+        return self._row, self._last
+
+    def rewind(self, mark: tuple[object, int | None]) -> None:
+        """Put the counter state back to ``mark`` (from :meth:`mark`).
+
+        For a frame the receiver rejects for its *content* as one from the past (a
+        replayed or reordered SYNC whose tick is not newer): it must not move the
+        sequence, or the genuine frame after it would look out of sequence.
+        """
+        self._row, self._last = mark  # type: ignore[assignment]
+
     def check(self, data: bytes | bytearray | memoryview) -> E2EResult:
         """Check one received payload and update the counter state.
 

@@ -34,6 +34,9 @@ from firmware_model.params import FirmwareParams
 K = MessageKind
 TWO_PI = 2.0 * math.pi
 
+#: E2E results of a payload that cannot be trusted at all (its content is not read).
+_CORRUPT = frozenset({E2EStatus.WRONG_CRC, E2EStatus.WRONG_LENGTH})
+
 
 @dataclass(slots=True)
 class Stream:
@@ -194,7 +197,15 @@ class Inputs:
         kind, rx = entry
         if rx.robot is not None and rx.robot != self.robot:
             self.counters.foreign_decoded += 1
+        mark = rx.mark()
         res = rx.check(msg.data)
+        if kind is K.SYNC and res.status not in _CORRUPT and self._stale_sync(rx, msg.data):
+            # a SYNC from the past (replayed, reordered) — whatever its counter says: it
+            # must not move the E2E sequence, or the genuine SYNC after it is lost
+            rx.rewind(mark)
+            self.counters.rejected["stale_sync"] += 1
+            self.latch.raise_(FaultFlag.E2E_SEQUENCE, now)
+            return None
         if not res.ok:
             st = res.status
             self.counters.rejected[st.value] += 1
@@ -240,20 +251,17 @@ class Inputs:
 
     # ------------------------------------------------------ plausibility
     def _sync(self, tick: int, now: float) -> int | None:
-        """The tick of a valid SYNC, or ``None`` when it is stale or an implausible jump.
+        """The tick of a valid, newer SYNC, or ``None`` when it is an implausible jump.
 
-        An old or repeated tick (late, reordered) would have the node answer with a stale
-        command. A tick further ahead than ``max_sync_jump`` (more SYNCs lost than the hold
-        budget allows) is not taken on its own word either — a single CRC-valid frame with
-        a far-future tick would otherwise make every genuine SYNC after it look stale and
-        silence the node for good. It is accepted only when its successor confirms it
-        (two consecutive ticks: the plant really moved on).
+        (An old or repeated tick — late, reordered, replayed — is rejected before, in
+        :meth:`receive`, without moving the E2E sequence.) A tick further ahead than
+        ``max_sync_jump`` (more SYNCs lost than the hold budget allows) is not taken on
+        its own word either: a single CRC-valid frame with a far-future tick would
+        otherwise make every genuine SYNC after it look stale and silence the node for
+        good. It is accepted only when its successor confirms it (two consecutive ticks:
+        the plant really moved on).
         """
         last = self.last_sync
-        if last is not None and tick <= last:
-            self.counters.rejected["stale_sync"] += 1
-            self.latch.raise_(FaultFlag.E2E_SEQUENCE, now)
-            return None
         if last is not None and tick > last + self.max_sync_jump:
             confirmed = self._sync_candidate is not None and tick == self._sync_candidate + 1
             if not confirmed:
@@ -264,6 +272,13 @@ class Inputs:
         self._sync_candidate = None
         self.last_sync = tick
         return tick
+
+    def _stale_sync(self, rx: Receiver, data: bytes | bytearray) -> bool:
+        """A CRC-valid SYNC whose tick is not newer than the last accepted one."""
+        if self.last_sync is None:
+            return False
+        tick = rx.decode(data).get("Tick")
+        return tick is not None and int(tick) <= self.last_sync
 
     def reset_gate(self) -> None:
         """Forget the odometry gate's reference (a supervisor RESET: start judging afresh)."""

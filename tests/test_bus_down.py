@@ -20,7 +20,7 @@ from test_daemons_common import short_seed
 
 import dbc
 from firmware_model.bus import BusDownError, BusPort, is_bus_down, open_bus
-from firmware_model.daemon import ControllerDaemon, DaemonOptions
+from firmware_model.daemon import ControllerDaemon, ControllerOptions
 from hil.cli.main import main
 from hil.daemons.launch import EXIT_BUS_DOWN, EXIT_DAEMON_DIED, Launch
 from hil.daemons.plant import PlantDaemon, PlantOptions
@@ -94,7 +94,7 @@ def test_controller_on_a_dead_bus_stops_with_motors_off_and_writes_its_files(
         bus = GoesDown(inner, after=3)
         for k in range(3):
             peer.send(can.Message(arbitration_id=0x7FF, data=bytes([k])))
-        d = ControllerDaemon(scn, 1, bus, opts=DaemonOptions(out_dir=tmp_path))
+        d = ControllerDaemon(scn, 1, bus, opts=ControllerOptions(out_dir=tmp_path))
         with pytest.raises(BusDownError):
             d.run()
         bus.shutdown()

@@ -131,3 +131,25 @@ def test_a_second_odometry_frame_in_one_tick_is_judged_by_the_gate() -> None:
     node = run(201, forge)[0]
     assert node.counters.rejected["implausible_odometry"] == 1
     assert node.inputs._wheels == clean.inputs._wheels
+
+
+def test_a_replayed_stretch_of_syncs_is_rejected_and_costs_no_tick() -> None:
+    """canplayer's attack, in the closed loop: ten SYNCs captured at ticks 100–109 are
+    replayed at tick 203 (an offset at which their alive counters do not line up with the
+    genuine sequence). Each is stale — rejected, counted — and, whatever its counter,
+    leaves the E2E sequence where it was: the genuine SYNC after them is still accepted and
+    no node misses a tick. Without the rewind every node loses tick 203's SYNC (in a daemon
+    run that ended in a safe stop)."""
+    captured: list[can.Message] = []
+
+    def replay(k: int, frames: list[can.Message]) -> None:
+        if 100 <= k < 110:
+            captured.append(frames[index(frames, K.SYNC)])
+        if k == 203:
+            frames[index(frames, K.SYNC) : index(frames, K.SYNC)] = captured
+
+    nodes = run(300, replay)
+    for nd in nodes:
+        assert nd.counters.rejected["stale_sync"] == 10
+        assert nd.counters.ticks == 300
+        assert nd.state is NodeState.RUN

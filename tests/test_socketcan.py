@@ -460,15 +460,13 @@ class AttackedRun:
     replayed: list[tuple[float, int, bytes]]
 
 
-#: frames of the reference capture replayed by canplayer: the plant's sensor and status
-#: frames. Not MotorCmd: a replayed command is a second command source by design (the
-#: emulated motor driver latches torque off, hil/emulator/node.py; the fault campaign's
-#: spoof case). Not SYNC: P11 resynchronises on a replayed counter, so the genuine SYNC
-#: after a replayed burst is out of sequence and rejected; a lockstep controller then
-#: misses that tick, the plant goes on without its command after --reply-timeout, and the
-#: late answer lands in the next tick as a second source: torque off, a safe stop (seen
-#: in this guest; a limit of lockstep over a bus with a replaying node, not checked here).
-REPLAY_KINDS = (K.ODOMETRY, K.FORCE, K.PLANT_STATUS, K.SUPERVISOR)
+#: frames of the reference capture replayed by canplayer: the plant's sensor, SYNC and
+#: status frames. Not MotorCmd: a replayed command is a second command source by design
+#: (the emulated motor driver latches torque off, hil/emulator/node.py; the fault
+#: campaign's spoof case). SYNC is in: a replayed SYNC is stale (its tick is old), and the
+#: node rejects it without moving the E2E sequence (firmware_model/inputs.py), so the
+#: genuine SYNC after the burst is still accepted and no tick is lost.
+REPLAY_KINDS = (K.SYNC, K.ODOMETRY, K.FORCE, K.PLANT_STATUS, K.SUPERVISOR)
 N_FORGED = 3
 
 
@@ -535,8 +533,9 @@ def test_forged_stop_with_a_wrong_crc_is_rejected_by_every_node(attacked: Attack
 
 
 def test_replayed_stretch_is_rejected_and_the_run_goes_on(attacked: AttackedRun) -> None:
-    """A stretch of the reference capture (ticks ≈ 50-60: odometry, force, PlantStatus,
-    Supervisor) replayed with ``canplayer`` at tick ≈ 550. A replayed odometry frame fails
+    """A stretch of the reference capture (ticks ≈ 50-60: SYNC, odometry, force,
+    PlantStatus, Supervisor) replayed with ``canplayer`` at tick ≈ 550. A replayed SYNC is
+    stale and rejected without moving the E2E sequence; a replayed odometry frame fails
     E2E or the innovation gate (its wheel counts are half a second old). P11's counter is
     no replay defence: after one WRONG_SEQUENCE the receiver resynchronises on the
     replayed counter, so the rest of a burst passes E2E — replayed force readings then
@@ -558,6 +557,9 @@ def test_replayed_stretch_is_rejected_and_the_run_goes_on(attacked: AttackedRun)
         )
         # every replayed odometry frame fails E2E or the gate
         assert rej["implausible_odometry"] + rej["WRONG_SEQUENCE"] + rej["REPEATED"] >= n_odo > 0
+        # every replayed SYNC is stale, and costs the node no genuine tick
+        n_sync = sum(1 for _, f, _ in attacked.replayed if f == CODEC.frame_id(K.SYNC))
+        assert rej["stale_sync"] >= n_sync > 0
         assert rej["implausible_odometry"] > 0
     report("canplayer replay", "; ".join(rows))
     _assert_unharmed(attacked)
