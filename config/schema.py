@@ -98,6 +98,9 @@ class Body(_Model):
     half_track_m: Annotated[float, _f(0.0, 2.0, gt=True)]
     castor_x_m: Annotated[float, _f(-2.0, 2.0)] = -0.1
     castor_trail_m: Annotated[float, _f(0.0, 0.5, gt=True)] = 0.02
+    #: each wheel's spin inertia about its axle, gearbox-reflected motor rotor included
+    #: (kg·m²). 0: the rolling plant ignores it; a floor (wheels that slip) needs it > 0.
+    wheel_inertia_kgm2: Annotated[float, _f(0.0, 10.0)] = 0.0
 
     @model_validator(mode="after")
     def _h(self) -> Body:
@@ -130,9 +133,44 @@ class JointEncoder(_Model):
 
 
 class ForceSensor(_Model):
+    """The joint's 2-axis force sensor as built; the firmware knows none of the errors.
+
+    Reading = (1 + ``scale_error``) · R(−``misalignment_rad``) · F + bias(t) + noise,
+    then clipped to ±range and quantised. bias(t) = ``bias_N`` + ``bias_rate_N_per_s``·t
+    + a random walk of ``bias_walk_N_per_sqrt_s`` per axis (a strain gauge's zero
+    wanders with temperature: after t seconds its standard deviation is σ√t).
+    """
+
     range_N: Annotated[float, _f(0.0, 1e4, gt=True)] = 50.0
     resolution_N: Annotated[float, _f(0.0, 10.0, gt=True)] = 0.002
     noise_std_N: Annotated[float, _f(0.0, 100.0)] = 0.0
+    bias_N: Annotated[list[Annotated[float, Field(ge=-100.0, le=100.0)]], _Pair] = [0.0, 0.0]
+    #: gain error: 0.02 reads 2 % high; ±50 % is far beyond any working sensor
+    scale_error: Annotated[float, _f(-0.5, 0.5)] = 0.0
+    #: the sensor's axes turned by this angle (CCW) against the robot's (rad)
+    misalignment_rad: Annotated[float, _f(-0.5, 0.5)] = 0.0
+    bias_rate_N_per_s: Annotated[list[Annotated[float, Field(ge=-10.0, le=10.0)]], _Pair] = [
+        0.0,
+        0.0,
+    ]
+    bias_walk_N_per_sqrt_s: Annotated[float, _f(0.0, 10.0)] = 0.0
+
+
+class AsBuilt(_Model):
+    """Calibration errors of the real robot against its nominal ``body`` (1 / 0: none).
+
+    Only the plant and the emulated devices apply them; the firmware keeps the nominal
+    body. ``wheel_radius_scale_*`` and ``half_track_scale`` multiply the nominal values
+    (±20 %: a worn or wrong tyre, never a different robot); ``joint_offset_error_m`` is
+    added to h; ``joint_encoder_zero_rad`` is the joint encoder's zero error (it reads
+    ψ + this).
+    """
+
+    wheel_radius_scale_right: Annotated[float, _f(0.8, 1.2)] = 1.0
+    wheel_radius_scale_left: Annotated[float, _f(0.8, 1.2)] = 1.0
+    half_track_scale: Annotated[float, _f(0.8, 1.2)] = 1.0
+    joint_offset_error_m: Annotated[float, _f(-0.05, 0.05)] = 0.0
+    joint_encoder_zero_rad: Annotated[float, _f(-math.pi, math.pi)] = 0.0
 
 
 class RobotInitial(_Model):
@@ -148,6 +186,38 @@ class Robot(_Model):
     joint_encoder: JointEncoder = JointEncoder()
     force_sensor: ForceSensor = ForceSensor()
     initial: RobotInitial = RobotInitial()
+    as_built: AsBuilt = AsBuilt()
+
+    @model_validator(mode="after")
+    def _true_h(self) -> Robot:
+        h = self.body.joint_offset_m + self.as_built.joint_offset_error_m
+        if abs(h) < 1e-3 or h * self.body.joint_offset_m < 0.0:
+            raise ValueError(
+                f"as_built.joint_offset_error_m = {self.as_built.joint_offset_error_m}: the true "
+                f"h = {h:.6g} m must keep the nominal's sign and |h| >= 0.001 m"
+            )
+        return self
+
+    def true_joint_offset_m(self) -> float:
+        """h of the robot as built (m)."""
+        return self.body.joint_offset_m + self.as_built.joint_offset_error_m
+
+
+# ----------------------------------------------------------------- floor
+class FloorCfg(_Model):
+    """The ground: wheels slip once the traction they need exceeds μ N.
+
+    Absent: the rolling, non-skidding plant. The friction law is Coulomb's, rounded
+    below ``slip_speed_mps`` (v_s): a wheel slipping at |s| gets μN·|s|/√(|s|² + v_s²),
+    a viscous damper of μN/v_s below v_s and μN when sliding. μ: rubber on dry
+    concrete ≈ 0.8, on a polished or dusty floor 0.2–0.4, on ice < 0.1.
+    """
+
+    friction_coefficient: Annotated[float, _f(0.0, 3.0, gt=True)]
+    #: 1 mm/s … 0.1 m/s: a stiffer contact needs more plant sub-steps (the plant picks
+    #: them), a softer one creeps at rest
+    slip_speed_mps: Annotated[float, _f(1e-3, 0.1)] = 0.01
+    gravity_mps2: Annotated[float, _f(0.1, 100.0)] = 9.81
 
 
 # ------------------------------------------------------------ controller
@@ -293,6 +363,7 @@ class Scenario(_Model):
     robots: Annotated[list[Robot], Field(min_length=2, max_length=8)]
     controller: ControllerCfg
     field: CircleFieldCfg
+    floor: FloorCfg | None = None
     disturbances: list[Disturbance] = []
     metrics: MetricsCfg = MetricsCfg()
     gain_check: GainCheckCfg = GainCheckCfg()
@@ -301,6 +372,29 @@ class Scenario(_Model):
     @property
     def n_robots(self) -> int:
         return len(self.robots)
+
+    def _floor_loads(self) -> None:
+        """With a floor every wheel needs spin inertia, and each robot must stand: the load
+        centre (its own weight at a, its share m_o/N of the object's at the true h) must
+        lie between the axle and the castor (the plant's ``normal_loads``)."""
+        share = self.object.mass_kg / self.n_robots
+        for i, r in enumerate(self.robots):
+            if not r.body.wheel_inertia_kgm2 > 0.0:
+                raise ValueError(
+                    f"robots[{i}].body.wheel_inertia_kgm2 = {r.body.wheel_inertia_kgm2}: must "
+                    "be > 0 with a floor (a wheel that can slip spins on its own inertia)"
+                )
+            m = r.body.mass_kg
+            x_load = (m * r.body.com_offset_m + share * r.true_joint_offset_m()) / (m + share)
+            xc = r.body.castor_x_m
+            ratio = 0.0 if x_load == 0.0 else (x_load / xc if xc != 0.0 else math.inf)
+            if not 0.0 <= ratio < 1.0:
+                side = "ahead of" if x_load > 0 else "behind"
+                raise ValueError(
+                    f"robots[{i}].body.castor_x_m = {xc}: with a floor the robot must stand on "
+                    f"its wheels and castor, but its load centre is {abs(x_load):.4g} m {side} "
+                    f"the axle; the castor must be {side} the axle by more than that"
+                )
 
     def load_shares(self) -> list[float]:
         n = self.n_robots
@@ -340,6 +434,8 @@ class Scenario(_Model):
                     f"controller.pvfc.E_bar_J = {pv.E_bar_J} is too small for the field: robot "
                     f"{i + 1} needs E_bar_J > ½(M_v + ρ m) v0² = {e_field:.6g} J"
                 )
+        if self.floor is not None:
+            self._floor_loads()
         for j, f in enumerate(self.faults):
             robot = getattr(f, "robot", None)
             tgt = getattr(f, "target", "")

@@ -7,7 +7,10 @@
 * orientation error ``|φ − φ_d|`` (RMS) in steady state;
 * energy: drift of the total augmented energy, and its change against the
   external work ``∫ F_eᵀ ẋ_o dt``;
-* the verdict of the online instability monitor (:mod:`hil.analysis.monitor`).
+* the verdict of the online instability monitor (:mod:`hil.analysis.monitor`);
+* on a floor, wheel slip: per robot the share of time a wheel slides (slip speed
+  above the floor's ``slip_speed_mps``, where friction is past 71 % of μN) and the
+  largest slip speed, over the run, the steady window before the push and the push.
 """
 
 from __future__ import annotations
@@ -118,6 +121,9 @@ def summarize(
             float(np.max(np.abs(np.r_[tr, tl]))) if tr.size else 0.0
         )
 
+    if scn.floor is not None:
+        out["slip"] = slip_metrics(scn, tel, w)
+
     checks: dict[str, bool] = {
         "radial_rms_before": out["radial_rms_before_m"] <= m.radial_rms_max_m,
         "speed": out["speed_rel_error"] <= m.speed_tol,
@@ -140,6 +146,50 @@ def summarize(
     else:
         out["verdict"] = "not_converged"
     return json_safe(out)
+
+
+def slip_speeds(tel: Telemetry, robot: int) -> np.ndarray:
+    """Robot ``robot``'s (1-based) slip speed per row: the larger wheel's |s| (m/s)."""
+    sr = tel.robot_col(robot, "slip_r_mps")
+    sl = tel.robot_col(robot, "slip_l_mps")
+    lat = tel.robot_col(robot, "slip_lat_mps")
+    return np.sqrt(np.maximum(sr * sr, sl * sl) + lat * lat)
+
+
+def slip_metrics(scn: Scenario, tel: Telemetry, w: Windows) -> dict[str, Any]:
+    """Time share of sliding and largest slip speed, per robot and for the team.
+
+    A wheel *slides* while its slip speed exceeds the floor's ``slip_speed_mps``;
+    below it the regularised contact creeps (the law's linear regime). Windows: the
+    whole run, ``before`` (the steady window before the first disturbance) and
+    ``push`` (first disturbance start to last end), when there is one.
+    """
+    assert scn.floor is not None
+    thr = scn.floor.slip_speed_mps
+    t = tel.col("t_s")
+    spans: dict[str, np.ndarray] = {"run": np.ones(t.shape, dtype=bool)}
+    if w.dist_start is not None and w.dist_end is not None:
+        spans["before"] = (t >= w.before[0]) & (t < w.before[1])
+        spans["push"] = (t >= w.dist_start) & (t < w.dist_end)
+    speeds = np.array([slip_speeds(tel, i + 1) for i in range(tel.n_robots)]).reshape(
+        tel.n_robots, t.size
+    )
+    team = np.max(speeds, axis=0) if speeds.size else np.zeros(0)
+
+    def stats(x: np.ndarray) -> dict[str, float]:
+        ok = x[np.isfinite(x)]
+        if ok.size == 0:
+            return {"time_share": math.nan, "max_mps": math.nan}
+        return {"time_share": float(np.mean(ok > thr)), "max_mps": float(np.max(ok))}
+
+    out: dict[str, Any] = {"threshold_mps": thr}
+    for name, sel in spans.items():
+        out[name] = stats(team[sel]) | {
+            f"r{i + 1}": stats(speeds[i][sel]) for i in range(tel.n_robots)
+        }
+    w_slip = tel.col("W_slip_J")
+    out["energy_J"] = float(w_slip[-1]) if w_slip.size else 0.0
+    return out
 
 
 def _safety_stop(tel: Telemetry) -> dict[str, Any] | None:

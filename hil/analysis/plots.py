@@ -141,4 +141,25 @@ def plot_run(scn: Scenario, tel: Telemetry, out: Path) -> dict[str, str]:
     ax.set_ylabel("|ρ − R| (m)")
     ax.legend(fontsize=8)
     save(fig, "radial_error")
+
+    # 7. wheel slip (on a floor)
+    if scn.floor is not None:
+        from hil.analysis.metrics import slip_speeds
+
+        fig = Figure(figsize=(8, 2.2 * n + 1))
+        axs = fig.subplots(n, 1, sharex=True, squeeze=False)
+        thr = scn.floor.slip_speed_mps
+        for i in range(1, n + 1):
+            ax = axs[i - 1, 0]
+            ax.semilogy(t, np.abs(tel.robot_col(i, "slip_r_mps")) + 1e-7, lw=0.8, label="right")
+            ax.semilogy(t, np.abs(tel.robot_col(i, "slip_l_mps")) + 1e-7, lw=0.8, label="left")
+            ax.semilogy(t, np.abs(tel.robot_col(i, "slip_lat_mps")) + 1e-7, lw=0.8, label="lateral")
+            ax.semilogy(t, slip_speeds(tel, i) + 1e-7, "k", lw=0.6, alpha=0.5, label="|s| max")
+            ax.axhline(thr, color="r", ls="--", lw=1, label=f"sliding > {thr:g} m/s")
+            ax.set_ylabel(f"robot {i} slip (m/s)")
+            _shade(ax, scn)
+            ax.legend(fontsize=7, loc="upper right", ncol=3)
+        axs[-1, 0].set_xlabel("t (s)")
+        axs[0, 0].set_title(f"wheel slip (μ = {scn.floor.friction_coefficient:g})")
+        save(fig, "slip")
     return files

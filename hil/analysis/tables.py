@@ -91,6 +91,17 @@ def print_summary(s: dict[str, Any], files: dict[str, str] | None = None) -> Non
             _fmt(ideal["ideal_radial_rms_before_m"], " mm", 1e3),
             "same windows, no sampling",
         )
+    slip = s.get("slip")
+    if slip:
+        for win, label in (("run", "whole run"), ("before", "before push"), ("push", "push")):
+            if win in slip:
+                v = slip[win]
+                row(
+                    f"wheel slip, {label}",
+                    f"{_fmt(v.get('time_share'), ' %', 100.0)} · "
+                    f"max {_fmt(v.get('max_mps'), ' m/s')}",
+                    f"time sliding > {_fmt(slip.get('threshold_mps'), ' m/s')}",
+                )
     row("augmented energy drift", _fmt(s.get("E_aug_drift_rel"), " %", 100.0))
     row("ΔE vs external work", _fmt(s.get("energy_balance_rel_error"), " %", 100.0))
     row("frames sent / recorded", f"{s.get('frames_sent')} / {s.get('frames_recorded')}")

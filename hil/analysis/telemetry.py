@@ -29,6 +29,7 @@ OBJECT_COLUMNS = (
     "KE_plant_J",
     "Fe_x_N",
     "Fe_y_N",
+    "W_slip_J",  # energy the tyres dissipated slipping (0 on the rolling plant)
 )
 
 ROBOT_COLUMNS = (
@@ -48,6 +49,10 @@ ROBOT_COLUMNS = (
     "qF_dot",
     "k_J",
     "state",
+    # true slip speeds (plant): rim speed − hub ground speed per wheel, axle sideways
+    "slip_r_mps",
+    "slip_l_mps",
+    "slip_lat_mps",
 )
 
 

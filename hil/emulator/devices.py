@@ -127,27 +127,77 @@ class WheelEncoder:
 
 @dataclass(frozen=True, slots=True)
 class JointEncoder:
-    """Absolute joint encoder: ψ in [0, 2π) as ``counts_per_rev`` steps."""
+    """Absolute joint encoder: ψ in [0, 2π) as ``counts_per_rev`` steps.
+
+    ``zero`` (rad) is its zero error as mounted: it reads ψ + zero.
+    """
 
     counts_per_rev: int
+    zero: float = 0.0
 
     def counts(self, psi: float) -> int:
+        if self.zero:
+            psi = psi + self.zero
         c = math.floor((psi % TWO_PI) * self.counts_per_rev / TWO_PI)
         return c % self.counts_per_rev
+
+
+@dataclass(frozen=True, slots=True)
+class ForceCalibration:
+    """How a force sensor as built differs from a perfect one (none by default).
+
+    Reading = (1 + scale_error) · R(−misalignment) · F + bias + rate · t + walk(t):
+    the sensor's axes are turned by ``misalignment`` (rad, CCW) against the robot's,
+    its gain is off by ``scale_error``, its zero by ``bias`` (N) plus a linear drift
+    ``rate`` (N/s) and a random walk of ``walk_sigma`` (N/√s, each axis).
+    """
+
+    bias: tuple[float, float] = (0.0, 0.0)
+    scale_error: float = 0.0
+    misalignment: float = 0.0
+    rate: tuple[float, float] = (0.0, 0.0)
+    walk_sigma: float = 0.0
+
+    @property
+    def perfect(self) -> bool:
+        return self == ForceCalibration()
 
 
 class ForceSensor:
     """2-axis force sensor at the joint, robot frame.
 
-    Reading = truth + bias + N(0, σ²) noise from a seeded generator, then
-    clipped to ±range (flagging saturation) and quantised to the resolution.
+    Reading = the as-built transfer of the truth (:class:`ForceCalibration`) + bias
+    + N(0, σ²) noise from a seeded generator, then clipped to ±range (flagging
+    saturation) and quantised to the resolution. ``bias`` is the fault injector's
+    (a step it sets and clears); the calibration's bias and drift are the sensor's own.
+    The random walk draws from its own generator, so the noise stream is the same
+    with and without it.
     """
 
-    __slots__ = ("_buf", "_i", "bias", "range", "resolution", "rng", "sigma")
+    __slots__ = (
+        "_buf",
+        "_i",
+        "_t_walk",
+        "_walk",
+        "_walk_rng",
+        "bias",
+        "cal",
+        "range",
+        "resolution",
+        "rng",
+        "sigma",
+    )
 
     _BLOCK = 4096
 
-    def __init__(self, range_N: float, resolution_N: float, noise_std_N: float, seed: int) -> None:
+    def __init__(
+        self,
+        range_N: float,
+        resolution_N: float,
+        noise_std_N: float,
+        seed: int,
+        calibration: ForceCalibration | None = None,
+    ) -> None:
         self.range = range_N
         self.resolution = resolution_N
         self.sigma = noise_std_N
@@ -155,6 +205,29 @@ class ForceSensor:
         self.bias = (0.0, 0.0)
         self._buf = np.zeros(0)
         self._i = 0
+        self.cal = calibration if calibration is not None else ForceCalibration()
+        self._walk_rng = np.random.default_rng((seed, 0x5EED))
+        self._walk = (0.0, 0.0)
+        self._t_walk: float | None = None
+
+    def drift(self, t: float) -> tuple[float, float]:
+        """The calibration's zero at time ``t`` (s): bias + rate·t + the random walk (N).
+
+        The walk advances by N(0, σ² Δt) per axis from the previous call's time; calls
+        must come in non-decreasing ``t``.
+        """
+        cal = self.cal
+        if cal.walk_sigma:
+            last = self._t_walk
+            if last is not None and t > last:
+                std = cal.walk_sigma * math.sqrt(t - last)
+                dx, dy = self._walk_rng.standard_normal(2) * std
+                self._walk = (self._walk[0] + float(dx), self._walk[1] + float(dy))
+            self._t_walk = t if last is None else max(t, last)
+        return (
+            cal.bias[0] + cal.rate[0] * t + self._walk[0],
+            cal.bias[1] + cal.rate[1] * t + self._walk[1],
+        )
 
     def _noise(self) -> tuple[float, float]:
         if self.sigma == 0.0:
@@ -166,8 +239,14 @@ class ForceSensor:
         self._i = i + 2
         return float(self._buf[i]), float(self._buf[i + 1])
 
-    def read(self, fx: float, fy: float) -> tuple[float, float, bool, bool]:
-        """(F_x, F_y, saturated_x, saturated_y) for the true robot-frame force (N)."""
+    def read(self, fx: float, fy: float, t: float = 0.0) -> tuple[float, float, bool, bool]:
+        """(F_x, F_y, saturated_x, saturated_y) for the true robot-frame force (N) at ``t`` (s)."""
+        cal = self.cal
+        if not cal.perfect:
+            ca, sa = math.cos(cal.misalignment), math.sin(cal.misalignment)
+            g = 1.0 + cal.scale_error
+            bx, by = self.drift(t)
+            fx, fy = g * (ca * fx + sa * fy) + bx, g * (-sa * fx + ca * fy) + by
         nx, ny = self._noise()
         x = fx + self.bias[0] + nx
         y = fy + self.bias[1] + ny

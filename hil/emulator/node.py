@@ -20,40 +20,74 @@ from dataclasses import dataclass, field
 import can
 
 from config import Scenario
+from config.schema import Robot as RobotCfg
 from dbc import Codec, E2EStatus, MessageKind, PlantState, SupervisorCommand
-from hil.emulator.devices import ForceSensor, JointEncoder, MotorDriver, WheelEncoder
-from hil.emulator.plant import CooperativePlant, Joint, ObjectBody, RobotBody
+from hil.emulator.devices import (
+    ForceCalibration,
+    ForceSensor,
+    JointEncoder,
+    MotorDriver,
+    WheelEncoder,
+)
+from hil.emulator.plant import CooperativePlant, Floor, Joint, ObjectBody, RobotBody, SlipPlant
 from hil.errors import HilInitializationError
 
 K = MessageKind
 
 
+def true_body(r: RobotCfg) -> RobotBody:
+    """Robot ``r`` as built: the nominal body with the ``as_built`` calibration errors.
+
+    The firmware never sees this (it keeps ``r.body``); only the plant does.
+    """
+    ab = r.as_built
+    rw = r.body.wheel_radius_m
+    right, left = rw * ab.wheel_radius_scale_right, rw * ab.wheel_radius_scale_left
+    return RobotBody(
+        mass=r.body.mass_kg,
+        inertia=r.body.inertia_kgm2,
+        com_offset=r.body.com_offset_m,
+        joint_offset=r.true_joint_offset_m(),
+        wheel_radius=right,
+        half_track=r.body.half_track_m * ab.half_track_scale,
+        viscous_friction=r.friction.viscous_Nms_per_rad,
+        coulomb_friction=r.friction.coulomb_Nm,
+        coulomb_smoothing=r.friction.coulomb_smoothing_rad_s,
+        castor_x=r.body.castor_x_m,
+        castor_trail=r.body.castor_trail_m,
+        wheel_radius_left=None if left == right else left,
+        wheel_inertia=r.body.wheel_inertia_kgm2,
+    )
+
+
 def build_plant(scn: Scenario) -> CooperativePlant:
-    """The true physics of a scenario."""
-    robots = [
-        RobotBody(
-            mass=r.body.mass_kg,
-            inertia=r.body.inertia_kgm2,
-            com_offset=r.body.com_offset_m,
-            joint_offset=r.body.joint_offset_m,
-            wheel_radius=r.body.wheel_radius_m,
-            half_track=r.body.half_track_m,
-            viscous_friction=r.friction.viscous_Nms_per_rad,
-            coulomb_friction=r.friction.coulomb_Nm,
-            coulomb_smoothing=r.friction.coulomb_smoothing_rad_s,
-            castor_x=r.body.castor_x_m,
-            castor_trail=r.body.castor_trail_m,
-        )
-        for r in scn.robots
-    ]
+    """The true physics of a scenario: the rolling plant, or on a ``floor`` the slip plant."""
+    robots = [true_body(r) for r in scn.robots]
     p = scn.object.initial_pose
-    return CooperativePlant(
+    args = (
         ObjectBody(scn.object.mass_kg, scn.object.inertia_kgm2),
         robots,
         [(a[0], a[1]) for a in scn.object.attachments_m],
         (p.x_m, p.y_m, p.phi_rad),
         [r.initial.heading_rad for r in scn.robots],
-        [r.initial.castor_rad for r in scn.robots],
+    )
+    castors = [r.initial.castor_rad for r in scn.robots]
+    fl = scn.floor
+    if fl is None:
+        return CooperativePlant(*args, castors)
+    floor = Floor(fl.friction_coefficient, fl.slip_speed_mps, fl.gravity_mps2)
+    return SlipPlant(*args, floor, castors)
+
+
+def force_calibration(r: RobotCfg) -> ForceCalibration:
+    """The force sensor's as-built errors from the scenario."""
+    fs = r.force_sensor
+    return ForceCalibration(
+        bias=(fs.bias_N[0], fs.bias_N[1]),
+        scale_error=fs.scale_error,
+        misalignment=fs.misalignment_rad,
+        rate=(fs.bias_rate_N_per_s[0], fs.bias_rate_N_per_s[1]),
+        walk_sigma=fs.bias_walk_N_per_sqrt_s,
     )
 
 
@@ -114,10 +148,18 @@ class PlantNode:
             off_r = (seed * 7919 + 104729 * (2 * i + 1)) % wrap
             off_l = (seed * 7919 + 104729 * (2 * i + 2)) % wrap
             self.wheel_enc.append((WheelEncoder(cpr, wrap, off_r), WheelEncoder(cpr, wrap, off_l)))
-            self.joint_enc.append(JointEncoder(r.joint_encoder.counts_per_rev))
+            self.joint_enc.append(
+                JointEncoder(r.joint_encoder.counts_per_rev, r.as_built.joint_encoder_zero_rad)
+            )
             fs = r.force_sensor
             self.force_sensors.append(
-                ForceSensor(fs.range_N, fs.resolution_N, fs.noise_std_N, seed=(seed << 8) + i + 1)
+                ForceSensor(
+                    fs.range_N,
+                    fs.resolution_N,
+                    fs.noise_std_N,
+                    seed=(seed << 8) + i + 1,
+                    calibration=force_calibration(r),
+                )
             )
         self._tx_odo = [codec.sender(K.ODOMETRY, i + 1) for i in range(n)]
         self._tx_force = [codec.sender(K.FORCE, i + 1) for i in range(n)]
@@ -188,7 +230,7 @@ class PlantNode:
             c, s = math.cos(th), math.sin(th)
             # force of the object on the robot (−λ), in the robot frame
             fxw, fyw = -joints[i].lam_x, -joints[i].lam_y
-            fx, fy, sx, sy = self.force_sensors[i].read(c * fxw + s * fyw, -s * fxw + c * fyw)
+            fx, fy, sx, sy = self.force_sensors[i].read(c * fxw + s * fyw, -s * fxw + c * fyw, t)
             out.append(
                 self._tx_force[i].message(
                     {"ForceX": fx, "ForceY": fy, "SatX": int(sx), "SatY": int(sy)}, timestamp=t

@@ -300,6 +300,7 @@ def _row(
         p.kinetic_energy(),
         fe[0],
         fe[1],
+        p.slip_loss,
     ]
     for i, nr in enumerate(node_rows):
         rx, ry, th = p.robot_pose(i)
@@ -322,5 +323,8 @@ def _row(
             nr.qF_dot,
             nr.k_J,
             nr.state,
+            j.slip_r if j else math.nan,
+            j.slip_l if j else math.nan,
+            j.slip_lat if j else math.nan,
         ]
     return row
