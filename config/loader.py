@@ -157,7 +157,9 @@ def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------ messages
-_RELATIVE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\[\d+\])?( =|:)")
+#: a validator's message that starts with a key (or a dotted key path) below its model
+_KEY = r"[A-Za-z_][A-Za-z0-9_]*(\[\d+\])?"
+_RELATIVE = re.compile(rf"^{_KEY}(\.{_KEY})*( =|:)")
 
 
 def _path(loc: tuple[int | str, ...]) -> str:
