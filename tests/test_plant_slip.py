@@ -589,9 +589,10 @@ def test_hard_acceleration_and_a_push_slip_more_than_cruising() -> None:
 
 def test_straight_line_slip_onset_at_the_traction_limit() -> None:
     """Both robots pull straight ahead with constant torque. Rolling, a wheel's force is
-    F = (τ − τ_c − J_w a / r) / r (τ_c the bearings' Coulomb friction) with a = 4F/(m_o + 2 m_r), so it reaches μN at the
-    closed-form τ_onset below: 3 % under it the wheels keep rolling (slip in the law's
-    linear regime, bounded), 3 % over it they spin up without bound."""
+    F = (τ − τ_c − J_w a / r) / r (τ_c the bearings' Coulomb friction) with
+    a = 4F/(m_o + 2 m_r), so it reaches μN at the closed-form τ_onset below: 3 % under it
+    the wheels keep rolling (slip in the law's linear regime, bounded), 3 % over it they
+    spin up without bound."""
     floor = Floor(0.25, 0.002)
     body, obj = seed_like(None).robots[0], seed_like(None).obj
     body = replace(body, viscous_friction=0.0)  # (it would grow with speed: a moving target)
