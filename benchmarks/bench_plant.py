@@ -6,7 +6,9 @@ run, is one evaluation (``CooperativePlant.accelerations``): ``step / (4 · subs
 evaluation)`` is the integrator's own overhead (1.0 = none). The plant is stepped along
 the seeds' trajectory: torques recorded from a lockstep run are replayed, so the state
 (and the branch through the friction model) is the one of a real run. The realtime
-budget column is the step's share of the control period.
+budget column is the step's share of the control period. The last row is the slip plant
+(``slippery``: wheels that slip, μ = 0.2), whose step sub-divides itself for the contact's
+stiffness (its ``substeps`` column is the count it used).
 
 Usage::
 
@@ -57,6 +59,7 @@ def bench_one(scn: config.Scenario, repeats: int) -> dict[str, Any]:
     for tau, qe in inputs:
         states.append(plant.y)
         plant.step(T, tau, qe, sub)
+    sub = plant.substeps_used or sub  # the slip plant may sub-divide further
     steps, evals = [], []
     for _ in range(repeats):
         plant = build_plant(scn)
@@ -94,16 +97,22 @@ def run(quick: bool = False) -> dict[str, Any]:
         for n in ROBOT_COUNTS
         if n != base.n_robots
     ]
+    if "slippery" in {p.stem for p in config.shipped_scenarios()}:
+        rows.append(bench_one(short_scenario(config.load_file("slippery"), duration), repeats))
+        rows[-1]["scenario"] = "slippery"
     return {"rows": rows}
 
 
 def print_report(res: dict[str, Any]) -> None:
-    print("plant step, µs, median: N  step  1 evaluation  step/(4·substeps·eval)  of period")
+    print(
+        "plant step, µs, median: N  substeps  step  1 evaluation  step/(4·substeps·eval)"
+        "  of period"
+    )
     for r in res["rows"]:
         print(
-            f"  {r['robots']:>2} {r['step_us']['median']:>7.2f} "
+            f"  {r['robots']:>2} {r['substeps']:>8} {r['step_us']['median']:>7.2f} "
             f"{r['evaluation_us']['median']:>8.2f} {r['integrator_overhead']:>10.2f} "
-            f"{100 * r['period_fraction']:>12.1f} %"
+            f"{100 * r['period_fraction']:>12.1f} %  {r.get('scenario', '')}"
         )
 
 

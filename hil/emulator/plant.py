@@ -274,9 +274,27 @@ class CooperativePlant:
         w2 = uw * uw
         nc = 6 + 3 * n
         for i, (c, s, rx, ry, v, w) in enumerate(self._kinematics(y)):
-            k = self._k[i]
-            mr, m22_i, ma, h, rw, b, cv, cc, eps, xc, trail = k[:11]
-            rr, rl, jw, hw11, hw12, hw22 = k[13:]
+            (
+                mr,
+                m22_i,
+                ma,
+                h,
+                rw,
+                b,
+                cv,
+                cc,
+                eps,
+                xc,
+                trail,
+                _sx,
+                _sy,
+                rr,
+                rl,
+                jw,
+                hw11,
+                hw12,
+                hw22,
+            ) = self._k[i]
             # rows of A_i = J⁻¹ Γ_i
             a0, a1, a2 = c, s, -c * ry + s * rx
             b0, b1, b2 = -s / h, c / h, (s * ry + c * rx) / h
