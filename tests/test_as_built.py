@@ -333,3 +333,6 @@ def test_slip_metrics_are_the_telemetry_measured(slippery_run: tuple[Any, Path])
     assert push["time_share"] == pytest.approx(float(np.mean(team[sel] > 0.01)), abs=1e-12)
     assert push["max_mps"] == pytest.approx(float(np.max(team[sel])), rel=1e-6)
     assert float(np.max(np.abs(tel.robot_col(1, "slip_r_mps")))) > 1.0
+    # the start transient creeps more than cruising does (both below sliding)
+    start, cruise = team[t < 1.0], team[(t >= 10.0) & (t < d0)]
+    assert 0.01 > float(np.max(start)) > 3 * float(np.max(cruise)), (start.max(), cruise.max())

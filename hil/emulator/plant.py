@@ -10,6 +10,13 @@ so no constraint drift is possible::
 with ``A_i = J_i⁻¹ Γ_i``, ``Γ_i = [I₂ | S r_i]``. The joint force follows from
 robot i's own equation, ``λ_i = J_i⁻ᵀ (B_i τ_i − f_i − H_i ζ̇_i)``.
 
+On a floor of finite friction :class:`SlipPlant` replaces the rolling constraints
+by tyre forces: the heading rates and the wheels' spin speeds become free, the joints
+stay exact. Its contact is stiff below the slip speed v_s, so it sub-divides its RK4
+step until h·λ ≤ 1 for a proven bound λ on the contact's rates (its docstring gives the
+bound and the step counts at the shipped rates); the rolling plant needs no more than
+the scenario's ``plant_substeps``.
+
 This module is the emulator's ground truth. It shares no code with
 ``controller/`` on purpose: a modelling mistake in one must not be mirrored
 by the other. Scalar Python on small tuples is used because N ≤ 8 and numpy's
@@ -623,11 +630,12 @@ class SlipPlant(CooperativePlant):
     a free robot's inverse inertia at its contact points — attaching the object only
     raises the inertia — plus (c_v + c_c/ε)/J_w), and :meth:`step` sub-divides until
     h·λ ≤ :data:`H_LAMBDA_MAX`. For the seeds' lab robot (1 kg, r = 3 cm, J_w = 1e-4
-    kg·m²) carrying a 2 kg rod, each wheel has N = 5.8 N with a castor ahead at 0.12 m;
-    on μ = 0.2, v_s = 0.01 m/s the bound is ≈ 1.3e3 1/s: 3 RK4 steps per 2 ms control
-    period (the scenario's 2 suffice for the rolling plant). μ = 0.6 needs 8. The
-    regime is linear-stiff only near s = 0; sliding fast, the law's slope falls as
-    v_s²/|s|³ and the step is far inside the bound.
+    kg·m²) carrying a 2 kg rod, each wheel has N = 4.9 N with a castor ahead at 0.12 m
+    (``slippery``); at 500 Hz: μ = 0.2, v_s = 0.01 m/s: bound 1.5e3 1/s, 4 RK4 steps per
+    2 ms period (seed_circle's 2 suffice for the rolling plant, whose fastest mode has a
+    time constant ≥ 10 ms); μ = 0.6: 3.8e3 1/s, 8 steps; μ = 1: 6.1e3 1/s, 13 steps;
+    v_s = 2 mm/s multiplies each by 4.7. The regime is linear-stiff only near s = 0;
+    sliding fast, the law's slope falls as v_s²/|s|³ and the step is far inside the bound.
 
     Parameters
     ----------
