@@ -391,8 +391,9 @@ def test_slip_plant_matches_full_coordinate_oracle(capsys: pytest.CaptureFixture
     with capsys.disabled():
         print(
             f"\nslip plant vs full-coordinate oracle over {w['states']:.0f} states "
-            f"({time.perf_counter() - t0:.2f} s, {w['sliding_wheels']:.0f} wheels sliding "
-            f"> 3 v_s): worst relative error u̇ {w['acc']:.1e}, ω̇ {w['theta']:.1e}, "
+            f"({time.perf_counter() - t0:.2f} s; of 1440 wheels "
+            f"{w['sliding_wheels']:.0f} sliding > 3 v_s, {w['linear_wheels']:.0f} below v_s): "
+            f"worst relative error u̇ {w['acc']:.1e}, ω̇ {w['theta']:.1e}, "
             f"Ω̇ {w['spin']:.1e}, λ {w['lam']:.1e}, slip {w['slip']:.1e}"
         )
     assert w["states"] == 240
