@@ -105,8 +105,7 @@ def run(quick: bool = False) -> dict[str, Any]:
 
 def print_report(res: dict[str, Any]) -> None:
     print(
-        "plant step, µs, median: N  substeps  step  1 evaluation  step/(4·substeps·eval)"
-        "  of period"
+        "plant step, µs, median: N  substeps  step  1 evaluation  step/(4·substeps·eval)  of period"
     )
     for r in res["rows"]:
         print(
