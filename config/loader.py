@@ -196,9 +196,15 @@ def _describe(err: Mapping[str, Any]) -> str:
         return f"{path} = {shown} is out of range: allowed {bounds or err['msg']}"
     if kind in ("too_short", "too_long"):
         n = len(value) if isinstance(value, list | tuple | dict | str) else "?"
-        return f"{path} has {n} entries: {err['msg'].lower()}"
+        return f"{path} has {n} entries: {_sentence(err['msg'])}"
     type_hint = f" (allowed range {bounds})" if bounds else ""
-    return f"{path} = {shown}: {err['msg'].lower()}{type_hint}"
+    return f"{path} = {shown}: {_sentence(err['msg'])}{type_hint}"
+
+
+def _sentence(msg: str) -> str:
+    """pydantic's message with a lower-case first letter (the rest as is: a pattern's
+    ``[A-Z]`` must stay what the schema says)."""
+    return msg[:1].lower() + msg[1:]
 
 
 def _field_info(loc: tuple[int | str, ...]) -> tuple[Any, list[Any]] | None:

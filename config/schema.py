@@ -282,6 +282,25 @@ class GainCheckCfg(_Model):
     max_g_frac: Annotated[float, _f(0.0, 1.0, gt=True)] = 0.9
 
 
+# ----------------------------------------------------------------- buses
+#: Name of the one bus of a scenario without ``buses:`` (every robot on it).
+DEFAULT_BUS = "bus"
+
+
+class BusCfg(_Model):
+    """One CAN bus of the rig and the robots on it.
+
+    The plant emulator is on every bus; robot i's controller only on its own. Frames of
+    robot i (``R{i}_*``) travel only on robot i's bus; Supervisor, Sync, PlantStatus and
+    PlantTiming go on every bus (``dbc/pvfc_hil.dbc``, README "More than one bus").
+    """
+
+    #: used on the command line as ``--bus NAME=CHANNEL``: no ``=``, no spaces
+    name: Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_.-]+$")]
+    #: robot numbers (1-based, as in ``R{i}_*``); checked against ``robots`` by the scenario
+    robots: Annotated[list[int], Field(min_length=1, max_length=8)]
+
+
 # --------------------------------------------------------------- scenario
 class Scenario(_Model):
     name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
@@ -297,10 +316,29 @@ class Scenario(_Model):
     metrics: MetricsCfg = MetricsCfg()
     gain_check: GainCheckCfg = GainCheckCfg()
     faults: list[Fault] = []
+    #: the CAN buses and their robots, in logical-channel order (absent: one bus, every robot)
+    buses: Annotated[list[BusCfg], Field(min_length=1, max_length=8)] | None = None
 
     @property
     def n_robots(self) -> int:
         return len(self.robots)
+
+    def bus_names(self) -> list[str]:
+        """The buses' names in logical-channel order (``[DEFAULT_BUS]`` without ``buses:``)."""
+        return [DEFAULT_BUS] if self.buses is None else [b.name for b in self.buses]
+
+    def bus_robots(self) -> list[list[int]]:
+        """Per bus (in :meth:`bus_names` order), its robots (1-based, ascending)."""
+        if self.buses is None:
+            return [list(range(1, self.n_robots + 1))]
+        return [sorted(b.robots) for b in self.buses]
+
+    def bus_of(self, robot: int) -> int:
+        """Index (in :meth:`bus_names` order) of the bus robot ``robot`` (1-based) is on."""
+        for b, robots in enumerate(self.bus_robots()):
+            if robot in robots:
+                return b
+        raise ValueError(f"robot {robot} is outside 1..{self.n_robots}")
 
     def load_shares(self) -> list[float]:
         n = self.n_robots
@@ -358,4 +396,35 @@ class Scenario(_Model):
                     f"disturbances[{j}].start_s = {d.start_s} must be < duration_s = "
                     f"{self.duration_s}"
                 )
+        self._check_buses()
         return self
+
+    def _check_buses(self) -> None:
+        """Every robot on exactly one bus, bus names unique."""
+        if self.buses is None:
+            return
+        n = self.n_robots
+        where: dict[int, str] = {}
+        names: set[str] = set()
+        for b, bus in enumerate(self.buses):
+            if bus.name in names:
+                raise ValueError(f"buses[{b}].name = {bus.name!r}: another bus has this name")
+            names.add(bus.name)
+            for j, r in enumerate(bus.robots):
+                if not 1 <= r <= n:
+                    raise ValueError(
+                        f"buses[{b}].robots[{j}] = {r}: robot numbers are 1..{n} "
+                        f"(robots has {n} entries)"
+                    )
+                if r in where:
+                    raise ValueError(
+                        f"buses[{b}].robots[{j}] = {r}: robot {r} is already on bus "
+                        f"{where[r]!r} (a robot has one bus)"
+                    )
+                where[r] = bus.name
+        missing = [r for r in range(1, n + 1) if r not in where]
+        if missing:
+            raise ValueError(
+                f"buses: robot(s) {', '.join(map(str, missing))} on no bus "
+                "(list every robot on exactly one bus, or leave out buses: for one bus)"
+            )

@@ -154,3 +154,63 @@ def test_scenarios_are_immutable() -> None:
     with pytest.raises(Exception, match="frozen"):
         s.controller.pvfc.gamma = 2.0  # type: ignore[misc]
     assert copy.deepcopy(s) == s
+
+
+# ------------------------------------------------------------------ buses (issue 11 §3)
+def _bus(name: str, robots: list[int]) -> dict[str, Any]:
+    return {"name": name, "robots": robots}
+
+
+@pytest.mark.parametrize(
+    ("buses", "expected"),
+    [
+        (
+            [_bus("a", [1, 3])],
+            "buses[0].robots[1] = 3: robot numbers are 1..2 (robots has 2 entries)",
+        ),
+        (
+            [_bus("a", [1]), _bus("a", [2])],
+            "buses[1].name = 'a': another bus has this name",
+        ),
+        (
+            [_bus("a", [1, 2]), _bus("b", [2])],
+            "buses[1].robots[0] = 2: robot 2 is already on bus 'a' (a robot has one bus)",
+        ),
+        ([_bus("a", [1])], "buses: robot(s) 2 on no bus"),
+        # the pattern is quoted as the schema has it (not lower-cased)
+        ([_bus("a=b", [1, 2])], "buses[0].name = 'a=b': string should match pattern '^[A-Za-z"),
+        ([_bus("a", [])], "buses[0].robots has 0 entries"),
+        ([_bus("a", ["x"])], "buses[0].robots[0] = 'x': input should be a valid integer"),
+        ([], "buses has 0 entries"),
+        ({"a": [1, 2]}, "buses = {'a': [1, 2]}: input should be a valid list"),
+        ([{"name": "a", "robots": [1, 2], "bitrate": 5}], "buses[0].bitrate: unknown key"),
+    ],
+)
+def test_bad_buses_name_key_value_and_limit(buses: Any, expected: str) -> None:
+    d = seed()
+    d["buses"] = buses
+    got = problems(d)
+    assert any(p.startswith(expected) for p in got), got
+
+
+def test_buses_absent_is_one_bus_with_every_robot() -> None:
+    s = load_file("seed_circle")
+    assert s.buses is None
+    assert s.bus_names() == ["bus"] and s.bus_robots() == [[1, 2]]
+    assert [s.bus_of(r) for r in (1, 2)] == [0, 0]
+
+
+def test_buses_keep_their_order_and_extends_replaces_them(tmp_path: Path) -> None:
+    t = load_file("triangle3")
+    assert t.bus_names() == ["a", "b"] and t.bus_robots() == [[1, 2], [3]]
+    assert [t.bus_of(r) for r in (1, 2, 3)] == [0, 0, 1]
+    with pytest.raises(ValueError, match=r"robot 4 is outside 1\.\.3"):
+        t.bus_of(4)
+    # a list, so a file that extends another replaces the buses (a mapping would merge)
+    f = tmp_path / "t.yaml"
+    f.write_text("extends: triangle3\nname: t\nbuses:\n  - {name: z, robots: [3, 1]}\n"
+                 "  - {name: y, robots: [2]}\n")  # fmt: skip
+    s = load_file(f)
+    assert s.bus_names() == ["z", "y"] and s.bus_robots() == [[1, 3], [2]]
+    one = config.with_overrides(t, {"buses": None})
+    assert one.bus_names() == ["bus"] and one.bus_robots() == [[1, 2, 3]]
