@@ -30,3 +30,32 @@ def positive_float(text: str) -> float:
     if not v > 0 or v != v or v == float("inf"):
         raise argparse.ArgumentTypeError(f"{v} must be a finite number > 0")
     return v
+
+
+def bus_channel(text: str) -> tuple[str, str]:
+    """argparse type: ``NAME=CHANNEL`` (``--bus``), a scenario bus and its python-can channel."""
+    name, eq, channel = text.partition("=")
+    name, channel = name.strip(), channel.strip()
+    if not eq or not name or not channel:
+        raise argparse.ArgumentTypeError(f"{text!r} is not NAME=CHANNEL (e.g. a=vcan0)")
+    return name, channel
+
+
+def bus_channels_arg(items: list[tuple[str, str]] | None) -> dict[str, str]:
+    """The ``--bus`` options as a mapping; a bus named twice is a usage error."""
+    from hil.errors import HilInitializationError
+
+    out: dict[str, str] = {}
+    for name, channel in items or []:
+        if name in out:
+            raise HilInitializationError(
+                f"--bus {name}={channel}: bus {name!r} already has channel {out[name]!r}"
+            )
+        out[name] = channel
+    return out
+
+
+BUS_HELP = (
+    "NAME=CHANNEL: the python-can channel of the scenario's bus NAME (repeat for each of "
+    "its buses:; a one-bus scenario takes --channel too)"
+)

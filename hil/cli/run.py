@@ -7,20 +7,30 @@ import json
 from pathlib import Path
 
 from firmware_model.reports import write_json
-from hil.cli.common import EXIT_VERDICT, positive_int
+from hil.cli.common import BUS_HELP, EXIT_VERDICT, bus_channel, bus_channels_arg, positive_int
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "run",
         help="run a scenario in lockstep on the in-process virtual bus",
-        description="Run a scenario in lockstep: plant + one controller node per robot on one "
-        "python-can bus. Writes the CAN log (BLF), telemetry.csv, summary.json and the figures.",
+        description="Run a scenario in lockstep: plant + one controller node per robot on "
+        "python-can buses (one per bus of the scenario: each robot's frames on its bus, Sync, "
+        "Supervisor and PlantStatus on every bus). Writes the CAN log (BLF; bus b on logical "
+        "channel b), telemetry.csv, summary.json and the figures.",
     )
     p.add_argument("scenario", nargs="?", default="seed_circle", help="shipped name or YAML path")
     p.add_argument("--out", type=Path, default=None, help="output directory (default out/NAME)")
     p.add_argument("--interface", default="virtual", help="python-can interface (default virtual)")
     p.add_argument("--channel", default=None, help="python-can channel (default: a fresh one)")
+    p.add_argument(
+        "--bus",
+        type=bus_channel,
+        action="append",
+        default=[],
+        metavar="NAME=CHANNEL",
+        help=BUS_HELP + "; on virtual every bus not named gets a fresh channel",
+    )
     p.add_argument("--log-format", choices=("blf", "asc"), default="blf")
     p.add_argument("--telemetry-every", type=positive_int, default=1, metavar="N")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
@@ -51,7 +61,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     import dbc
     from hil.analysis.tables import print_summary, progress_bar
     from hil.faults.injector import FaultInjector, parse_fault
-    from hil.run.lockstep import RunOptions, run_lockstep
+    from hil.run.lockstep import RunOptions, run_channels, run_lockstep
 
     scn = config.load_file(args.scenario)
     if args.fault:
@@ -60,6 +70,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     codec = dbc.load_file(args.dbc) if args.dbc is not None else dbc.load_file()
     out = args.out if args.out is not None else Path("out") / scn.name
     inj = FaultInjector(scn, codec) if scn.faults else None
+    bus_map = bus_channels_arg(args.bus)
+    # a bus without a channel is an error before the progress bar starts
+    run_channels(scn, RunOptions(interface=args.interface, channel=args.channel, channels=bus_map))
     with progress_bar(enabled=not args.no_progress and not args.json, label=scn.name) as prog:
         res = run_lockstep(
             scn,
@@ -67,6 +80,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 out_dir=out,
                 interface=args.interface,
                 channel=args.channel,
+                channels=bus_map,
                 log_name=f"can.{args.log_format}",
                 telemetry_every=args.telemetry_every,
                 plots=not args.no_plots,

@@ -129,6 +129,12 @@ class PlantNode:
             for kind in (K.MOTOR_CMD, K.STATUS):
                 self._rx[codec.frame_id(kind, i + 1)] = (kind, i, codec.receiver(kind, i + 1))
         self._rx[codec.frame_id(K.SUPERVISOR)] = (K.SUPERVISOR, -1, codec.receiver(K.SUPERVISOR))
+        # each bus carries its own copy of the Supervisor frame (its own E2E stream): one
+        # receiver per bus, so the copies on the other buses are not taken for repeats
+        self.n_buses = len(scenario.bus_names())
+        self._rx_supervisor = [self._rx[codec.frame_id(K.SUPERVISOR)][2]] + [
+            codec.receiver(K.SUPERVISOR) for _ in range(self.n_buses - 1)
+        ]
         self.tau: list[tuple[float, float]] = [(0.0, 0.0)] * n
         self.joints: list[Joint] = []
         self.tick = 0
@@ -204,13 +210,15 @@ class PlantNode:
             )
         return out
 
-    def receive(self, msg: can.Message) -> None:
-        """A frame from the bus during the current tick."""
+    def receive(self, msg: can.Message, bus: int = 0) -> None:
+        """A frame from bus ``bus`` (index in the scenario's buses) during the current tick."""
         entry = self._rx.get(msg.arbitration_id)
         if entry is None or msg.is_extended_id:
             self.counters.ignored += 1
             return
         kind, i, rx = entry
+        if kind is K.SUPERVISOR and bus:
+            rx = self._rx_supervisor[bus]
         res = rx.check(msg.data)  # type: ignore[attr-defined]
         if kind is K.MOTOR_CMD and self._command_conflict(i, res.status, bytes(msg.data)):
             return

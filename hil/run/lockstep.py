@@ -1,4 +1,4 @@
-"""Lockstep run of a scenario: plant, N controller nodes and a recorder on one bus.
+"""Lockstep run of a scenario: plant, N controller nodes and a recorder on the scenario's buses.
 
 The plant owns simulated time. Each tick it publishes the sensor frames and
 SYNC; every controller node reads only its own frames (bus acceptance
@@ -6,6 +6,11 @@ filters + its own id check), answers with its motor command; the plant
 applies commands with the configured transport delay and integrates one
 period. One thread, so the frame order is deterministic: two runs with the
 same seed write byte-identical CAN logs.
+
+A scenario with ``buses:`` runs on one channel per bus: each robot's frames on
+its bus only, the supervisor's and the plant's global frames (Sync, PlantStatus)
+on every bus, each controller on its own bus; the recorder logs bus b on
+logical channel b of the one CAN log.
 
 The plant's side of a tick (supervisor frame, sensors + SYNC, telemetry,
 instability monitor, integration) is :class:`PlantTicker`, shared with the
@@ -42,7 +47,7 @@ from hil.analysis.monitor import make_monitor
 from hil.analysis.telemetry import Telemetry
 from hil.emulator.node import PlantNode
 from hil.emulator.supervisor import Supervisor
-from hil.run.bus import unique_virtual_channel
+from hil.run.bus import BusLayout, bus_channels, bus_layout, unique_virtual_channel
 from hil.run.recorder import Recorder
 
 K = MessageKind
@@ -54,7 +59,11 @@ class RunOptions:
 
     out_dir: Path | None = None
     interface: str = "virtual"
+    #: the channel of a one-bus scenario (default on ``virtual``: a fresh one)
     channel: str | None = None
+    #: bus name → channel, for a scenario with ``buses:`` (default on ``virtual``: a fresh
+    #: channel per bus; other interfaces need every bus named)
+    channels: dict[str, str] | None = None
     log_name: str = "can.blf"
     telemetry_every: int = 1
     plots: bool = True
@@ -84,16 +93,27 @@ class RunResult:
     files: dict[str, str] = field(default_factory=dict)
 
 
-def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
-    """Run ``scn`` in lockstep on one bus and return metrics, telemetry and nodes.
+def run_channels(scn: Scenario, opts: RunOptions) -> list[str | None]:
+    """The channel of each of ``scn``'s buses for ``opts`` (:func:`~hil.run.bus.bus_channels`):
+    on ``virtual``, a fresh channel for every bus not given one."""
+    fresh = (lambda _name: unique_virtual_channel()) if opts.interface == "virtual" else None
+    return bus_channels(scn, opts.channel, opts.channels, default=fresh)
 
-    With ``opts.out_dir`` set, writes the CAN log, ``telemetry.csv``,
-    ``summary.json`` and (``opts.plots``) the figures. Everything recorded
-    up to an error is still written before the error propagates.
+
+def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
+    """Run ``scn`` in lockstep on its bus(es) and return metrics, telemetry and nodes.
+
+    One python-can channel per bus of the scenario (:func:`run_channels`): the plant
+    and a recording monitor on every bus, each controller on its robot's bus; frames
+    are routed by :func:`~hil.run.bus.bus_layout`. With ``opts.out_dir`` set, writes
+    the CAN log (bus b on logical channel b), ``telemetry.csv``, ``summary.json`` and
+    (``opts.plots``) the figures. Everything recorded up to an error is still written
+    before the error propagates.
     """
     opts = opts or RunOptions()
     codec = opts.codec or load_dbc()
-    channel = opts.channel or (unique_virtual_channel() if opts.interface == "virtual" else None)
+    channels = run_channels(scn, opts)
+    layout = bus_layout(scn, codec)
     ticker = PlantTicker(scn, codec, telemetry_every=opts.telemetry_every)
     plant = ticker.plant
     n_ticks = ticker.n_ticks
@@ -102,24 +122,31 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
     log_path = out / opts.log_name if out is not None else None
     mon = ticker.monitor
     buses: list[can.BusABC] = []
+    per_bus = [0] * layout.n  # frames recorded per bus
     sent = 0
     loop: FixedRateLoop | None = None
     rt_setup: RealtimeSetup | None = None
     t0 = time.perf_counter()
     recorder = Recorder(log_path)
+    monitors: list[can.BusABC] = []
+    sup_id = codec.frame_id(K.SUPERVISOR)
     try:
-        monitor = open_bus(opts.interface, channel, receive_own_messages=True)
-        buses.append(monitor)
+        for ch in channels:
+            monitors.append(open_bus(opts.interface, ch, receive_own_messages=True))
+        buses.extend(monitors)
         wrap = opts.bus_wrapper or (lambda _role, b: b)
-        plant_bus = wrap(
-            "plant", open_bus(opts.interface, channel, can_filters=can_filters(plant.accepted_ids))
-        )
-        buses.append(plant_bus)
+        plant_buses = []
+        for bi, ch in enumerate(channels):
+            ids = plant.accepted_ids & (layout.bus_ids(bi) | {sup_id})
+            pb = wrap("plant", open_bus(opts.interface, ch, can_filters=can_filters(ids)))
+            buses.append(pb)
+            plant_buses.append(pb)
         ctrl_buses = []
         for nd in nodes:
-            b = wrap(f"r{nd.robot}", open_bus(opts.interface, channel, can_filters=nd.can_filters))
-            buses.append(b)
-            ctrl_buses.append(b)
+            ch = channels[layout.bus_of(nd.robot)]
+            cb = wrap(f"r{nd.robot}", open_bus(opts.interface, ch, can_filters=nd.can_filters))
+            buses.append(cb)
+            ctrl_buses.append(cb)
         if opts.realtime:
             rt_setup = configure_realtime(opts.rt_priority)
             loop = FixedRateLoop(ticker.T_s)
@@ -129,11 +156,13 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
                 loop.wait()
             t = k * ticker.T_s
             for msg in ticker.supervisor_frames(k):
-                monitor.send(msg)
-                sent += 1
+                for mbus in monitors:  # the supervisor's frame: a copy on every bus
+                    mbus.send(msg)
+                    sent += 1
             for msg in ticker.sensor_frames(k):
-                plant_bus.send(msg)
-                sent += 1
+                for bi in layout.route(msg.arbitration_id):
+                    plant_buses[bi].send(msg)
+                    sent += 1
             if opts.on_tick is not None:
                 opts.on_tick(k, nodes, plant)
             for nd, bus in zip(nodes, ctrl_buses, strict=True):
@@ -142,13 +171,16 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
                         for m in nd.step(t):
                             bus.send(m)
                             sent += 1
-            for msg in drain(plant_bus):
-                plant.receive(msg)
+            for bi, pb in enumerate(plant_buses):
+                for msg in drain(pb):
+                    plant.receive(msg, bi)
             u = plant.plant.velocity
             e_aug = sum(nd.controller.energy(u[0], u[1]) for nd in nodes)
             ticker.end_tick(k, [node_row(nd) for nd in nodes], e_aug)
-            for msg in drain(monitor):
-                recorder.write(msg)
+            for bi, mbus in enumerate(monitors):
+                for msg in drain(mbus):
+                    recorder.write(msg, bi)
+                    per_bus[bi] += 1
             if opts.progress is not None:
                 opts.progress(k + 1, n_ticks)
             if loop is not None:
@@ -158,10 +190,12 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
     finally:
         if rt_setup is not None:
             restore_realtime(rt_setup)  # never leave the caller under SCHED_FIFO
-        for b in buses:
-            for msg in drain(b) if b is buses[0] else ():
-                recorder.write(msg)
-            b.shutdown()
+        for i, bus in enumerate(buses):
+            if i < len(monitors):
+                for msg in drain(bus):
+                    recorder.write(msg, i)
+                    per_bus[i] += 1
+            bus.shutdown()
         recorder.close()
     wall = time.perf_counter() - t0
     tel = ticker.telemetry
@@ -170,6 +204,7 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
         summary["loop"] = loop.report()
     summary["frames_sent"] = sent
     summary["frames_recorded"] = recorder.count
+    summary["buses"] = bus_summary(layout, per_bus)
     summary["wall_time_s"] = wall
     summary["rejected_frames"] = {f"r{nd.robot}": dict(nd.counters.rejected) for nd in nodes} | {
         "plant": dict(plant.counters.rejected)
@@ -191,6 +226,14 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
 
             res.files.update(plot_run(scn, tel, out))
     return res
+
+
+def bus_summary(layout: BusLayout, recorded: list[int]) -> dict[str, dict[str, Any]]:
+    """Per bus: its robots, its logical channel in the CAN log and the frames recorded."""
+    return {
+        name: {"robots": list(layout.robots[b]), "log_channel": b, "frames_recorded": recorded[b]}
+        for b, name in enumerate(layout.names)
+    }
 
 
 class PlantTicker:

@@ -19,9 +19,11 @@ SUFFIXES = (".blf", ".asc")
 class Recorder:
     """Write frames to ``path`` (``.blf`` or ``.asc``); ``None`` only counts them.
 
-    Every frame is logged on logical channel ``channel`` (0 → "CAN 1" in BLF):
-    the interface's channel *name* (a fresh virtual channel per run) must
-    not leak into the log, or two identical runs would differ.
+    Every frame is logged on logical channel ``channel`` (0 → "CAN 1" in BLF,
+    "1" in ASC), or on the one :meth:`write` is given: a scenario with several
+    buses logs bus b on logical channel b (``can.LogReader`` gives it back as
+    ``msg.channel == b``). The interface's channel *name* (a fresh virtual
+    channel per run) must not leak into the log, or two identical runs would differ.
     """
 
     def __init__(self, path: Path | None, channel: int = 0) -> None:
@@ -35,9 +37,10 @@ class Recorder:
             path.parent.mkdir(parents=True, exist_ok=True)
             self._writer = can.Logger(path)
 
-    def write(self, msg: can.Message) -> None:
+    def write(self, msg: can.Message, channel: int | None = None) -> None:
+        """Log ``msg`` on logical ``channel`` (default: the recorder's)."""
         self.count += 1
-        msg.channel = self.channel
+        msg.channel = self.channel if channel is None else channel
         if self._writer is not None:
             self._writer.on_message_received(msg)
 
