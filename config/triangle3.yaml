@@ -7,12 +7,17 @@
 extends: seed_circle.yaml
 name: triangle3
 description: >
-  Three robots, triangular plate, the seeds' circle task and push, at 400 Hz.
+  Three robots, triangular plate, the seeds' circle task and push, at 500 Hz on two buses.
 timing:
-  # three robots at 500 Hz need 64 % of a 1 Mbit/s bus worst case (`pvfc-hil busload`);
-  # 400 Hz brings it to ≈ 52 % (≤ 60 %). λ·T_s = 100 · 0.0025 = 0.25, still four
-  # times inside the delayed-loop bound.
-  control_rate_hz: 400.0
+  # the seeds' 500 Hz (λ·T_s = 0.2). Three robots at 500 Hz would need 64 % of one
+  # 1 Mbit/s bus worst case (`pvfc-hil busload triangle3 --one-bus`), beyond the 60 %
+  # limit; on two buses the busier one carries two robots: 45 %, as seed_circle's.
+  control_rate_hz: 500.0
+# two CAN channels: robots 1 and 2 on `a`, robot 3 on `b` (Sync, Supervisor and
+# PlantStatus on both; each robot's frames only on its own bus)
+buses:
+  - {name: a, robots: [1, 2]}
+  - {name: b, robots: [3]}
 object:
   mass_kg: 4.5
   inertia_kgm2: 0.0703125
