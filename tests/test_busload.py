@@ -257,20 +257,26 @@ def test_robots_beyond_the_dbc_are_extrapolated(seed: config.Scenario, codec: db
 def test_prediction_equals_the_frames_of_a_lockstep_run(
     name: str, overrides: dict[str, float], codec: dbc.Codec
 ) -> None:
+    """Per bus (the CAN log's logical channel): triangle3 has two."""
     scn = config.load_file(name)
     scn = config.with_overrides(scn, overrides) if overrides else scn
     duration = 0.3
-    frames = bl.scenario_frames(scn, codec)
     n_ticks = bl.lockstep_ticks(scn, duration)
-    predicted = bl.predict_lockstep_counts(frames, n_ticks)
     log = bl.lockstep_frame_counts(scn, duration, codec)
-    assert log.ticks == n_ticks and log.events == {}  # nominal run: no command change
-    assert {i: c for i, c in predicted.items() if c} == log.counts
-    assert log.counts[codec.frame_id(K.SYNC)] == n_ticks
-    assert set(predicted) - set(log.counts) == {
-        f.frame_id for f in frames if not f.in_lockstep
-    }  # Timing, Latency, PlantTiming: predicted 0 and absent from the log
-    assert all(r.match for r in bl.compare_counts(frames, log))
+    assert len(log.buses) == len(scn.bus_names())
+    for b in range(len(scn.bus_names())):
+        frames = bl.bus_frames(scn, codec, b)
+        predicted = bl.predict_lockstep_counts(frames, n_ticks)
+        got = log.buses[b]
+        assert got.ticks == n_ticks and got.events == {}  # nominal run: no command change
+        assert {i: c for i, c in predicted.items() if c} == got.counts
+        assert got.counts[codec.frame_id(K.SYNC)] == n_ticks  # a Sync on every bus
+        assert set(predicted) - set(got.counts) == {
+            f.frame_id for f in frames if not f.in_lockstep
+        }  # Timing, Latency, PlantTiming: predicted 0 and absent from the log
+        assert all(r.match for r in bl.compare_counts(frames, got))
+    # the log over all buses: the buses' counts added up
+    assert sum(sum(g.counts.values()) for g in log.buses) == sum(log.counts.values())
 
 
 def test_a_team_stop_adds_event_supervisor_frames(codec: dbc.Codec) -> None:
@@ -363,3 +369,74 @@ def test_the_documented_rate_choice_matches_the_analysis(
         scn = config.with_overrides(seed, {"timing.control_rate_hz": rate})
         u = bl.busload(scn, codec).utilization
         assert f"≈ {round(100 * float(u))} %" in bl.RATE_CHOICE
+
+
+# -------------------------------------------------------------- several buses (issue 11 §3)
+def test_each_bus_carries_its_robots_and_the_global_frames(codec: dbc.Codec) -> None:
+    tri = config.load_file("triangle3")
+    frames = [bl.bus_frames(tri, codec, b) for b in range(2)]
+    robots = [{f.robot for f in fs if f.robot is not None} for fs in frames]
+    assert robots == [{1, 2}, {3}]
+    glob = {K.SYNC, K.SUPERVISOR, K.PLANT_STATUS, K.PLANT_TIMING}
+    for fs in frames:
+        assert {f.kind for f in fs if f.robot is None} == glob
+    # bus b = a one-bus deployment of its robots: the same utilization, by hand for bus 'b'
+    # (one robot): per tick Sync 115 + Odometry 135 + Force 115 + MotorCmd 115 = 480;
+    # 20 ms: Status 135 + PlantStatus 125; 100 ms: Supervisor 95 + Timing, Latency,
+    # PlantTiming 3 · 135
+    loads = bl.bus_loads(tri, codec)
+    assert [(r.bus, r.robots, r.n_robots) for r in loads] == [("a", (1, 2), 2), ("b", (3,), 1)]
+    assert loads[1].utilization == Fraction(480, 2000) + Fraction(260, 20_000) + Fraction(
+        500, 100_000
+    )
+    seed = bl.busload(config.load_file("seed_circle"), codec)
+    assert loads[0].utilization == seed.utilization  # bus 'a' is seed_circle's bus
+
+
+def test_triangle3_needs_two_buses_at_500_hz(codec: dbc.Codec) -> None:
+    tri = config.load_file("triangle3")
+    assert tri.timing.control_rate_hz == 500.0
+    one = bl.bus_loads(tri, codec, one_bus=True)
+    assert len(one) == 1 and not one[0].within_limit  # 64 % on one bus
+    assert all(r.ok and r.utilization <= Fraction(6, 10) for r in bl.bus_loads(tri, codec))
+
+
+def test_fleet8_every_bus_within_60_percent(codec: dbc.Codec) -> None:
+    fleet = config.load_file("fleet8")
+    assert fleet.n_robots == 8 and len(fleet.bus_names()) == 4
+    assert fleet.timing.control_rate_hz == 500.0
+    loads = bl.bus_loads(fleet, codec)
+    assert all(r.ok and r.utilization <= Fraction(6, 10) for r in loads)
+    assert sorted(r for b in loads for r in b.robots) == list(range(1, 9))
+    assert not bl.bus_loads(fleet, codec, one_bus=True)[0].within_limit
+
+
+def test_cli_several_buses(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["busload", "triangle3", "--json", "--verify-counts", "0.1"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["n_buses"] == 2 and [b["bus"] for b in data["buses"]] == ["a", "b"]
+    assert [b["robots"] for b in data["buses"]] == [[1, 2], [3]]
+    assert data["utilization"] == pytest.approx(0.44995) and data["busiest_bus"] == "a"
+    assert data["buses"][1]["utilization"] == pytest.approx(0.258)
+    # every frame once per bus: 2 · 4 global + 6 per robot
+    assert len(data["frames"]) == 2 * 4 + 6 * 3
+    assert data["lockstep_counts"]["match"]
+    assert [b["log_channel"] for b in data["lockstep_counts"]["buses"]] == [0, 1]
+    assert main(["busload", "triangle3", "--one-bus"]) == EXIT_VERDICT
+    out = capsys.readouterr().out
+    assert "64.19 %" in out and "EXCEEDS THE LIMIT" in out
+    assert main(["busload", "fleet8"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("45.00 % of the bus") == 4 and "8 robots on 4 buses" in out
+
+
+def test_a_log_channel_the_scenario_has_not_is_an_error(
+    codec: dbc.Codec, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A frame on a fifth logical channel cannot be attributed to a bus: a clear error."""
+    from hil.run.recorder import Recorder
+
+    write = Recorder.write
+    monkeypatch.setattr(Recorder, "write", lambda self, msg, channel=None: write(self, msg, 4))
+    with pytest.raises(ValueError, match="CAN log channel 4: the scenario has 2 bus"):
+        bl.lockstep_frame_counts(config.load_file("triangle3"), 0.02, codec)

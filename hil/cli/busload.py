@@ -25,14 +25,16 @@ DEFAULT_VERIFY_S = 0.5
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "busload",
-        help="worst-case CAN utilization and frame response times of a scenario",
+        help="worst-case CAN utilization and frame response times of a scenario, per bus",
         description="Worst-case bus utilization (worst-case bit stuffing, C = 55 + 10·n bit "
         "times per 11-bit frame) and worst-case response time of every frame (revised CAN "
         "response-time analysis of Davis, Burns, Bril & Lukkien 2007: blocking, queuing "
         "jitter, busy period with every instance checked; D = T) from the DBC and the "
-        "scenario's control rate; the most robots one bus carries at that rate; optionally a "
-        "short lockstep run whose per-id frame counts must equal the prediction. Exit 1 when "
-        "the utilization exceeds --limit, a frame misses its deadline or the counts differ.",
+        "scenario's control rate, for each of the scenario's buses (its robots' frames and "
+        "the global Sync, Supervisor, PlantStatus and PlantTiming); the most robots one bus "
+        "carries at that rate; optionally a short lockstep run whose per-bus, per-id frame "
+        "counts must equal the prediction. Exit 1 when a bus's utilization exceeds --limit, a "
+        "frame misses its deadline or the counts differ.",
         epilog=RATE_CHOICE,
     )
     p.add_argument("scenario", nargs="?", default="seed_circle", help="shipped name or YAML path")
@@ -69,6 +71,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="SECONDS",
         help="also run the scenario in lockstep for SECONDS (default "
         f"{DEFAULT_VERIFY_S}) and compare the frame counts per id with the prediction",
+    )
+    p.add_argument(
+        "--one-bus",
+        action="store_true",
+        help="analyse every robot on one bus (what the scenario would need without buses:)",
     )
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_cmd_busload)
@@ -125,47 +132,66 @@ def _cmd_busload(args: argparse.Namespace) -> int:
     import config
     import dbc
     from hil.design.busload import (
-        busload,
+        bus_frames,
+        bus_loads,
         compare_counts,
+        loads_dict,
         lockstep_frame_counts,
         max_control_rate_hz,
-        scenario_frames,
     )
 
     scn = config.load_file(args.scenario)
     codec = dbc.load_file()
     jitter = _jitter_map(args.jitter)
-    report = busload(scn, codec, bitrate=args.bitrate, limit=args.limit, jitter=jitter)
-    out: dict[str, Any] = report.to_dict()
-    out["max_control_rate_hz"] = max_control_rate_hz(
-        scn, codec, bitrate=args.bitrate, limit=args.limit
+    reports = bus_loads(
+        scn, codec, bitrate=args.bitrate, limit=args.limit, jitter=jitter, one_bus=args.one_bus
     )
+    out: dict[str, Any] = loads_dict(reports)
+    rates = [
+        max_control_rate_hz(scn, codec, bitrate=args.bitrate, limit=args.limit, robots=r.robots)
+        for r in reports
+    ]
+    for entry, rate in zip(out["buses"], rates, strict=True):
+        entry["max_control_rate_hz"] = rate
+    out["max_control_rate_hz"] = min(rates)
     counts_ok = True
     if args.verify_counts is not None:
         log = lockstep_frame_counts(scn, args.verify_counts, codec)
-        rows = compare_counts(scenario_frames(scn, codec, jitter=jitter), log)
-        counts_ok = all(r.match for r in rows)
+        buses: list[dict[str, Any]] = []
+        for b, name in enumerate(scn.bus_names()):
+            rows = compare_counts(bus_frames(scn, codec, b, jitter=jitter), log.buses[b])
+            buses.append(
+                {
+                    "bus": name,
+                    "log_channel": b,
+                    "match": all(r.match for r in rows),
+                    "frames": [
+                        {
+                            "id": r.frame_id,
+                            "name": r.name,
+                            "predicted": r.predicted,
+                            "actual": r.actual,
+                            "events": r.events,
+                            "match": r.match,
+                        }
+                        for r in rows
+                    ],
+                }
+            )
+        counts_ok = all(bc["match"] for bc in buses)
         out["lockstep_counts"] = {
             "duration_s": args.verify_counts,
             "ticks": log.ticks,
             "match": counts_ok,
-            "frames": [
-                {
-                    "id": r.frame_id,
-                    "name": r.name,
-                    "predicted": r.predicted,
-                    "actual": r.actual,
-                    "events": r.events,
-                    "match": r.match,
-                }
-                for r in rows
-            ],
+            # one bus: its rows as before; several: one entry per bus (logical channel)
+            "frames": [dict(f, bus=bc["bus"]) for bc in buses for f in bc["frames"]],
+            "buses": buses,
         }
     if args.json:
         print(json.dumps(out, indent=2))
     else:
-        _print(report, out)
-    return 0 if report.ok and counts_ok else EXIT_VERDICT
+        _print(reports, out)
+    return 0 if out["ok"] and counts_ok else EXIT_VERDICT
 
 
 def _jitter_map(items: list[tuple[str | None, float]]) -> dict[Any, float] | None:
@@ -187,20 +213,81 @@ def _fmt_us(x: float | None) -> str:
     return "unbounded" if x is None else f"{x:.1f}"
 
 
-def _print(report: BusLoad, out: dict[str, Any], file: Any = None) -> None:
+def _print(reports: list[BusLoad], out: dict[str, Any], file: Any = None) -> None:
     file = file or sys.stdout
     w = file.write
-    rate = report.control_rate_hz
+    first = reports[0]
+    rate = first.control_rate_hz
+    several = len(reports) > 1
+    buses = f" on {len(reports)} buses" if several else ""
     w(
-        f"busload {report.scenario}: {report.n_robots} robots, control {rate:g} Hz "
-        f"(T = {1e3 / rate:g} ms), {report.bitrate / 1e6:g} Mbit/s, worst-case stuffing "
+        f"busload {first.scenario}: {out['n_robots']} robots{buses}, control {rate:g} Hz "
+        f"(T = {1e3 / rate:g} ms), {first.bitrate / 1e6:g} Mbit/s, worst-case stuffing "
         "(C = 55 + 10·n bit times)\n"
     )
+    for b, (report, entry) in enumerate(zip(reports, out["buses"], strict=True)):
+        if several:
+            robots = ", ".join(str(r) for r in report.robots)
+            w(f"\nbus {report.bus!r} (logical channel {b}): robots {robots}\n")
+        _print_bus(report, entry, [f for f in out["frames"] if f["bus"] == report.bus], w)
+    if several:
+        verdict = "OK" if out["within_limit"] else "EXCEEDS THE LIMIT"
+        w(
+            f"\nbusiest bus {out['busiest_bus']!r}: {100 * out['utilization']:.2f} % worst case, "
+            f"limit {100 * first.limit:g} %: {verdict}; tightest frame: "
+            f"{out['tightest_frame']} on bus {out['tightest_bus']!r}\n"
+        )
+    w(
+        f"max robots per bus at {rate:g} Hz, {first.bitrate / 1e6:g} Mbit/s, "
+        f"≤ {100 * first.limit:g} %: {first.max_robots} (DBC defines "
+        f"{first.dbc_max_robots}; analytic, without the DBC cap: "
+        f"{first.max_robots_analytic})\n"
+    )
+    if several:
+        w(
+            f"highest control rate within the limit on every bus ≈ "
+            f"{out['max_control_rate_hz']:.0f} Hz\n"
+        )
+    else:
+        w(
+            f"highest control rate within the limit for {first.n_robots} robots ≈ "
+            f"{out['max_control_rate_hz']:.0f} Hz\n"
+        )
+    counts = out.get("lockstep_counts")
+    if counts is not None:
+        for bc in counts["buses"]:
+            bad = [r for r in bc["frames"] if not r["match"]]
+            total = sum(r["actual"] for r in bc["frames"])
+            where = f" bus {bc['bus']!r}" if several else ""
+            w(
+                f"lockstep run {counts['duration_s']:g} s ({counts['ticks']} ticks){where}: "
+                f"{total} frames; periodic counts per id "
+                + ("match the prediction for every id\n" if not bad else "DIFFER:\n")
+            )
+            for r in bad:
+                w(
+                    f"  0x{r['id']:03X} {r['name']}: predicted {r['predicted']}, actual "
+                    f"{r['actual'] - r['events']} periodic + {r['events']} on change\n"
+                )
+            for r in bc["frames"]:
+                if r["events"]:
+                    w(
+                        f"  {r['name']}: {r['events']} more frame(s) sent on a command change "
+                        "(event-triggered, outside the periodic model)\n"
+                    )
+    for note in first.notes:
+        w(f"note: {note}\n")
+
+
+def _print_bus(
+    report: BusLoad, entry: dict[str, Any], frames: list[dict[str, Any]], w: Any
+) -> None:
+    """One bus: the frame table, its utilization and the tightest frame."""
     w(
         f"{'id':>5}  {'name':<14} {'DLC':>3} {'period ms':>9} {'C µs':>6} {'B µs':>6} "
         f"{'R µs':>9} {'D ms':>7} {'Q':>2} {'lockstep':>8}  ok\n"
     )
-    for r in out["frames"]:
+    for r in frames:
         fid = "-" if r["id"] is None else f"0x{r['id']:03X}"
         every = r["lockstep_every_ticks"]
         lock = "-" if every is None else ("every" if every == 1 else f"1/{every}")
@@ -211,46 +298,14 @@ def _print(report: BusLoad, out: dict[str, Any], file: Any = None) -> None:
         )
     verdict = "OK" if report.within_limit else "EXCEEDS THE LIMIT"
     w(
-        f"utilization (worst case): {100 * out['utilization']:.2f} % of the bus, limit "
+        f"utilization (worst case): {100 * entry['utilization']:.2f} % of the bus, limit "
         f"{100 * report.limit:g} %: {verdict} (frames a lockstep run sends: "
-        f"{100 * out['lockstep_utilization']:.2f} %)\n"
+        f"{100 * entry['lockstep_utilization']:.2f} %)\n"
     )
-    n_bad = sum(not r["schedulable"] for r in out["frames"])
+    n_bad = sum(not r["schedulable"] for r in frames)
     tight = report.tightest
     sched = "all frames schedulable" if n_bad == 0 else f"{n_bad} frame(s) MISS their deadline"
     w(
-        f"{sched}; tightest: {tight.frame.name} R = {_fmt_us(out['tightest_R_us'])} µs "
+        f"{sched}; tightest: {tight.frame.name} R = {_fmt_us(entry['tightest_R_us'])} µs "
         f"of D = {float(tight.frame.deadline) * 1e3:g} ms\n"
     )
-    w(
-        f"max robots per bus at {rate:g} Hz, {report.bitrate / 1e6:g} Mbit/s, "
-        f"≤ {100 * report.limit:g} %: {report.max_robots} (DBC defines "
-        f"{report.dbc_max_robots}; analytic, without the DBC cap: "
-        f"{report.max_robots_analytic})\n"
-    )
-    w(
-        f"highest control rate within the limit for {report.n_robots} robots ≈ "
-        f"{out['max_control_rate_hz']:.0f} Hz\n"
-    )
-    counts = out.get("lockstep_counts")
-    if counts is not None:
-        bad = [r for r in counts["frames"] if not r["match"]]
-        total = sum(r["actual"] for r in counts["frames"])
-        w(
-            f"lockstep run {counts['duration_s']:g} s ({counts['ticks']} ticks): {total} "
-            f"frames; periodic counts per id "
-            + ("match the prediction for every id\n" if not bad else "DIFFER:\n")
-        )
-        for r in bad:
-            w(
-                f"  0x{r['id']:03X} {r['name']}: predicted {r['predicted']}, actual "
-                f"{r['actual'] - r['events']} periodic + {r['events']} on change\n"
-            )
-        for r in counts["frames"]:
-            if r["events"]:
-                w(
-                    f"  {r['name']}: {r['events']} more frame(s) sent on a command change "
-                    "(event-triggered, outside the periodic model)\n"
-                )
-    for note in report.notes:
-        w(f"note: {note}\n")

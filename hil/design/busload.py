@@ -1,9 +1,11 @@
-"""Worst-case CAN bus load and frame response times of a scenario.
+"""Worst-case CAN bus load and frame response times of a scenario, bus by bus.
 
 Two questions a HIL set-up must answer before it goes on a real bus: is the
 worst-case utilization well below 1 (this project: ≤ 60 % on a 1 Mbit/s
 bus), and does every frame meet its deadline (the response-time analysis of
-:mod:`hil.design.timing`)?
+:mod:`hil.design.timing`)? A scenario with ``buses:`` asks them of each bus
+(:func:`bus_loads`): every bus carries its robots' frames and a copy of the
+global ones (Sync, Supervisor, PlantStatus, PlantTiming).
 
 :func:`scenario_frames` builds the frame set of a scenario from the DBC (ids
 = priorities, DLCs, ``GenMsgCycleTime``) and the scenario's control rate;
@@ -27,6 +29,7 @@ import can
 
 import config
 from config import Scenario
+from config.schema import DEFAULT_BUS
 from dbc import Codec, MessageKind
 from hil.design.timing import Frame, FrameResult, analyse, frame_bits, utilization
 
@@ -97,10 +100,15 @@ def scenario_frames(
     codec: Codec,
     *,
     n_robots: int | None = None,
+    robots: Sequence[int] | None = None,
     control_rate_hz: float | None = None,
     jitter: Jitter = None,
 ) -> list[Frame]:
-    """Every frame a deployment of ``scn`` puts on the bus, with its period.
+    """Every frame a deployment of ``scn`` puts on one bus, with its period.
+
+    By default that bus carries every robot of the scenario (whatever its ``buses:``);
+    ``robots`` picks the robots of one bus (:func:`bus_frames`). The plant's and the
+    supervisor's frames (Sync, Supervisor, PlantStatus, PlantTiming) are on every bus.
 
     Control-path frames (Sync, R{i}_Odometry, R{i}_Force, R{i}_MotorCmd) are sent once
     per control tick at the scenario's ``timing.control_rate_hz``; the others (Supervisor,
@@ -116,9 +124,11 @@ def scenario_frames(
     codec : Codec
         The bus contract (ids = priorities, DLCs, cycle times).
     n_robots : int, optional
-        Robots on the bus (default: the scenario's). Beyond the DBC's ``max_robots``
+        Robots 1..n on the bus (default: the scenario's). Beyond the DBC's ``max_robots``
         the per-robot frames are extrapolated: same DLC and period, priority right after
         the DBC's last robot of the same kind, ``frame_id = None``.
+    robots : sequence of int, optional
+        The robots (1-based numbers) on the bus, instead of ``n_robots``.
     control_rate_hz : float, optional
         Control rate (Hz) instead of the scenario's.
     jitter : float or mapping of MessageKind to float, optional
@@ -127,11 +137,20 @@ def scenario_frames(
     Raises
     ------
     ValueError
-        ``n_robots < 1`` or a rate ≤ 0.
+        ``n_robots < 1``, both ``n_robots`` and ``robots``, a robot number < 1, or a
+        rate ≤ 0.
     """
-    n = scn.n_robots if n_robots is None else n_robots
-    if n < 1:
-        raise ValueError(f"n_robots = {n} must be >= 1")
+    if robots is not None:
+        if n_robots is not None:
+            raise ValueError("give n_robots or robots, not both")
+        on_bus = sorted(set(robots))
+        if not on_bus or on_bus[0] < 1:
+            raise ValueError(f"robots = {list(robots)}: need robot numbers >= 1")
+    else:
+        n = scn.n_robots if n_robots is None else n_robots
+        if n < 1:
+            raise ValueError(f"n_robots = {n} must be >= 1")
+        on_bus = list(range(1, n + 1))
     rate = scn.timing.control_rate_hz if control_rate_hz is None else control_rate_hz
     if not rate > 0:
         raise ValueError(f"control_rate_hz = {rate} Hz must be > 0")
@@ -147,8 +166,8 @@ def scenario_frames(
             period = T
         else:
             period = min(Fraction(str(codec.cycle_time_s(kind))), every * T)
-        robots: Sequence[int | None] = range(1, n + 1) if kind.per_robot else [None]
-        for r in robots:
+        senders: Sequence[int | None] = on_bus if kind.per_robot else [None]
+        for r in senders:
             if r is None or r <= max_dbc:
                 spec = codec.message_spec(kind, r)
                 name, fid, prio = spec.name, spec.frame_id, (spec.frame_id, 0)
@@ -169,6 +188,11 @@ def scenario_frames(
                 )
             )
     return sorted(frames, key=lambda f: f.priority)
+
+
+def bus_frames(scn: Scenario, codec: Codec, bus: int, *, jitter: Jitter = None) -> list[Frame]:
+    """The frames on bus ``bus`` (index in ``scn.bus_names()``): its robots' and the global ones."""
+    return scenario_frames(scn, codec, robots=scn.bus_robots()[bus], jitter=jitter)
 
 
 def lockstep_ticks(scn: Scenario, duration_s: float | None = None) -> int:
@@ -204,11 +228,14 @@ class LockstepLog:
         Of those, frames sent off their cycle (per id): the supervisor repeats its command
         every cycle *and* sends it at once when it changes (a team STOP), so a run in
         which a robot drops out has one such frame per change.
+    buses : tuple of LockstepLog
+        The same per bus (logical channel b of the CAN log is bus b); ``()`` in those.
     """
 
     ticks: int
     counts: dict[int, int]
     events: dict[int, int]
+    buses: tuple[LockstepLog, ...] = ()
 
 
 def lockstep_frame_counts(scn: Scenario, duration_s: float, codec: Codec) -> LockstepLog:
@@ -217,15 +244,17 @@ def lockstep_frame_counts(scn: Scenario, duration_s: float, codec: Codec) -> Loc
     Disturbances are dropped (they must start inside the run; they do not change the
     traffic) and the run does not stop on instability, so every tick is on the bus. A
     frame counts as an event when its tick (timestamp / T_s: lockstep frames carry
-    simulated time) is not on its kind's cycle.
+    simulated time) is not on its kind's cycle. ``counts`` and ``events`` are over every
+    bus; ``buses`` has them per bus (the log's logical channel).
     """
     from hil.run.lockstep import RunOptions, run_lockstep
 
     short = config.with_overrides(scn, {"duration_s": duration_s, "disturbances": []})
     T_s = short.timing.T_s
     every = {f.frame_id: f.every_ticks for f in scenario_frames(short, codec) if f.in_lockstep}
-    counts: Counter[int] = Counter()
-    events: Counter[int] = Counter()
+    n_buses = len(short.bus_names())
+    counts: list[Counter[int]] = [Counter() for _ in range(n_buses)]
+    events: list[Counter[int]] = [Counter() for _ in range(n_buses)]
     with tempfile.TemporaryDirectory(prefix="pvfc-busload-") as tmp:
         out = Path(tmp)
         run_lockstep(
@@ -234,12 +263,19 @@ def lockstep_frame_counts(scn: Scenario, duration_s: float, codec: Codec) -> Loc
         )
         with can.LogReader(out / "can.blf") as reader:
             for msg in reader:
+                b = msg.channel if isinstance(msg.channel, int) else -1
+                if not 0 <= b < n_buses:
+                    raise ValueError(f"CAN log channel {b}: the scenario has {n_buses} bus(es)")
                 fid = msg.arbitration_id
-                counts[fid] += 1
+                counts[b][fid] += 1
                 e = every.get(fid)
                 if e is not None and round(msg.timestamp / T_s) % e:
-                    events[fid] += 1
-    return LockstepLog(lockstep_ticks(short), dict(counts), dict(events))
+                    events[b][fid] += 1
+    ticks = lockstep_ticks(short)
+    per_bus = tuple(
+        LockstepLog(ticks, dict(c), dict(e)) for c, e in zip(counts, events, strict=True)
+    )
+    return LockstepLog(ticks, dict(sum(counts, Counter())), dict(sum(events, Counter())), per_bus)
 
 
 @dataclass(frozen=True, slots=True)
@@ -304,6 +340,12 @@ class BusLoad:
         The same without the DBC cap (per-robot frames extrapolated).
     dbc_max_robots : int
         Robots the DBC defines frames for.
+    notes : tuple of str
+        What the model leaves out.
+    bus : str
+        The bus's name (``config.schema.DEFAULT_BUS`` for a scenario without ``buses:``).
+    robots : tuple of int
+        The robots on this bus (1-based).
     """
 
     scenario: str
@@ -318,6 +360,8 @@ class BusLoad:
     max_robots_analytic: int
     dbc_max_robots: int
     notes: tuple[str, ...] = field(default=())
+    bus: str = DEFAULT_BUS
+    robots: tuple[int, ...] = ()
 
     @property
     def within_limit(self) -> bool:
@@ -347,6 +391,8 @@ class BusLoad:
         tight = self.tightest
         return {
             "scenario": self.scenario,
+            "bus": self.bus,
+            "robots": list(self.robots),
             "n_robots": self.n_robots,
             "control_rate_hz": self.control_rate_hz,
             "bitrate": self.bitrate,
@@ -428,8 +474,14 @@ def busload(
     bitrate: int = DEFAULT_BITRATE,
     limit: float = DEFAULT_LIMIT,
     jitter: Jitter = None,
+    robots: Sequence[int] | None = None,
+    bus: str = DEFAULT_BUS,
 ) -> BusLoad:
-    """Utilization, per-frame response times and robots per bus of ``scn``.
+    """Utilization, per-frame response times and robots per bus of one bus of ``scn``.
+
+    That bus carries ``robots`` (default: every robot of the scenario, whatever its
+    ``buses:``; :func:`bus_loads` analyses each of the scenario's buses) and the global
+    frames; ``bus`` names it in the report.
 
     Raises
     ------
@@ -442,7 +494,8 @@ def busload(
         )
     if not 0 < limit <= 1:
         raise ValueError(f"limit = {limit} is outside (0, 1]")
-    frames = scenario_frames(scn, codec, jitter=jitter)
+    on_bus = tuple(range(1, scn.n_robots + 1)) if robots is None else tuple(sorted(robots))
+    frames = scenario_frames(scn, codec, robots=on_bus, jitter=jitter)
     results = tuple(analyse(frames, bitrate))
     analytic = max_robots(scn, codec, bitrate=bitrate, limit=limit, jitter=jitter)
     notes = [
@@ -451,14 +504,13 @@ def busload(
         "Supervisor is also sent at once when its command changes (a team STOP): one extra "
         "frame per change, outside the periodic model.",
     ]
-    if scn.n_robots > codec.max_robots:
+    if max(on_bus) > codec.max_robots:
         notes.append(
-            f"{scn.n_robots} robots exceed the DBC's {codec.max_robots}: frames of robots "
-            f"{codec.max_robots + 1}.. are extrapolated (no ids)"
+            f"robots beyond the DBC's {codec.max_robots} have extrapolated frames (no ids)"
         )
     return BusLoad(
         scenario=scn.name,
-        n_robots=scn.n_robots,
+        n_robots=len(on_bus),
         control_rate_hz=scn.timing.control_rate_hz,
         bitrate=bitrate,
         limit=limit,
@@ -469,18 +521,92 @@ def busload(
         max_robots_analytic=analytic,
         dbc_max_robots=codec.max_robots,
         notes=tuple(notes),
+        bus=bus,
+        robots=on_bus,
     )
 
 
+def bus_loads(
+    scn: Scenario,
+    codec: Codec,
+    *,
+    bitrate: int = DEFAULT_BITRATE,
+    limit: float = DEFAULT_LIMIT,
+    jitter: Jitter = None,
+    one_bus: bool = False,
+) -> list[BusLoad]:
+    """:func:`busload` of each of the scenario's buses, in its ``buses:`` order.
+
+    Every bus carries the global frames (Sync, Supervisor, PlantStatus, PlantTiming) and
+    its own robots' frames. ``one_bus``: every robot on one bus instead (what the
+    scenario would need without ``buses:``).
+    """
+    if one_bus:
+        return [busload(scn, codec, bitrate=bitrate, limit=limit, jitter=jitter)]
+    return [
+        busload(scn, codec, bitrate=bitrate, limit=limit, jitter=jitter, robots=robots, bus=name)
+        for name, robots in zip(scn.bus_names(), scn.bus_robots(), strict=True)
+    ]
+
+
+def loads_dict(loads: Sequence[BusLoad]) -> dict[str, Any]:
+    """The JSON of several buses' loads: the deployment's verdict, each bus, every frame.
+
+    Top level: ``utilization`` and ``lockstep_utilization`` of the busiest bus,
+    ``within_limit``/``all_schedulable``/``ok`` of all buses, the tightest frame of all,
+    ``frames`` of every bus (each with its ``bus``) and ``buses`` (one entry per bus:
+    :meth:`BusLoad.to_dict` without its frames).
+    """
+    per_bus = [b.to_dict() for b in loads]
+    worst = max(loads, key=lambda b: b.utilization)
+    tight = max(
+        loads,
+        key=lambda b: (
+            math.inf
+            if b.tightest.R_s is None
+            else float(b.tightest.R_s / b.tightest.frame.deadline)
+        ),
+    )
+    frames = [dict(f, bus=d["bus"]) for d in per_bus for f in d["frames"]]
+    return {
+        "scenario": worst.scenario,
+        "n_robots": sum(b.n_robots for b in loads),
+        "n_buses": len(loads),
+        "control_rate_hz": worst.control_rate_hz,
+        "bitrate": worst.bitrate,
+        "limit": worst.limit,
+        "utilization": float(worst.utilization),
+        "busiest_bus": worst.bus,
+        "lockstep_utilization": max(float(b.lockstep_utilization) for b in loads),
+        "within_limit": all(b.within_limit for b in loads),
+        "all_schedulable": all(b.all_schedulable for b in loads),
+        "ok": all(b.ok for b in loads),
+        "tightest_frame": tight.tightest.frame.name,
+        "tightest_bus": tight.bus,
+        "tightest_R_us": _us(tight.tightest.R_s),
+        "max_robots": worst.max_robots,
+        "max_robots_analytic": worst.max_robots_analytic,
+        "dbc_max_robots": worst.dbc_max_robots,
+        "frames": frames,
+        "buses": [{k: v for k, v in d.items() if k != "frames"} for d in per_bus],
+        "notes": list(worst.notes),
+    }
+
+
 def max_control_rate_hz(
-    scn: Scenario, codec: Codec, *, bitrate: int = DEFAULT_BITRATE, limit: float = DEFAULT_LIMIT
+    scn: Scenario,
+    codec: Codec,
+    *,
+    bitrate: int = DEFAULT_BITRATE,
+    limit: float = DEFAULT_LIMIT,
+    robots: Sequence[int] | None = None,
 ) -> float:
-    """Control rate at which the scenario's utilization reaches ``limit`` (Hz).
+    """Control rate at which a bus carrying ``robots`` (default: all) reaches ``limit`` (Hz).
 
     The per-tick frames scale with the rate, the cyclic ones keep their DBC cycle times
     (an estimate: tick-quantized cycles and schedulability are not re-checked).
     """
-    frames = scenario_frames(scn, codec)
+    frames = scenario_frames(scn, codec, robots=robots)
     per_tick_bits = sum(frame_bits(f.dlc) for f in frames if f.kind in PER_TICK_KINDS)
     cyclic = utilization([f for f in frames if f.kind not in PER_TICK_KINDS], bitrate)
     return float((Fraction(str(limit)) - cyclic) * bitrate / per_tick_bits)
