@@ -15,7 +15,7 @@ from dbc import MessageKind as K
 from dbc import MotorMode
 
 #: summarize()'s keys that are bookkeeping of how the run was executed, not metrics
-RUN_FIELDS = {"frames_sent", "frames_recorded", "wall_time_s", "loop"}
+RUN_FIELDS = {"frames_sent", "frames_recorded", "wall_time_s", "loop", "buses"}
 
 
 def short_seed(duration_s: float, **overrides: Any) -> config.Scenario:

@@ -2,8 +2,10 @@
 
 Bus options follow python-can: ``--interface/--channel/--bitrate``, then
 ``CAN_INTERFACE``/``CAN_CHANNEL``/``CAN_BITRATE``, then python-can's config
-files. ``launch --remote-server`` starts the python-can-remote server on
-127.0.0.1 (a ``virtual`` bus shared by every daemon over a websocket).
+files. A scenario with several buses takes ``--bus NAME=CHANNEL`` per bus (the
+plant needs every one, a controller only its own). ``launch --remote-server``
+starts the python-can-remote server on 127.0.0.1 (a ``virtual`` bus shared by
+every daemon over a websocket), one per bus.
 """
 
 from __future__ import annotations
@@ -18,7 +20,15 @@ from pathlib import Path
 from typing import Any
 
 from firmware_model.reports import write_json
-from hil.cli.common import EXIT_USAGE, EXIT_VERDICT, positive_float, positive_int
+from hil.cli.common import (
+    BUS_HELP,
+    EXIT_USAGE,
+    EXIT_VERDICT,
+    bus_channel,
+    bus_channels_arg,
+    positive_float,
+    positive_int,
+)
 
 
 def _cpu_list(text: str) -> list[int]:
@@ -55,6 +65,14 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="shipped scenario name or YAML path")
     p.add_argument("--interface", default=None, help="python-can interface (or CAN_INTERFACE)")
     p.add_argument("--channel", default=None, help="python-can channel (or CAN_CHANNEL)")
+    p.add_argument(
+        "--bus",
+        type=bus_channel,
+        action="append",
+        default=[],
+        metavar="NAME=CHANNEL",
+        help=BUS_HELP,
+    )
     p.add_argument("--bitrate", type=positive_int, default=None, help="bit/s (or CAN_BITRATE)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument(
@@ -95,7 +113,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="one robot's controller node as a daemon on a CAN bus",
         description="Robot I's controller firmware on a python-can bus: lockstep (step on every "
         "SYNC) or realtime (its own fixed-rate loop). SIGINT/SIGTERM: motors off, log closed, "
-        "exit 0.",
+        "exit 0. On a scenario with several buses it needs only its own: --channel, or "
+        "--bus NAME=CHANNEL for its bus (the others are ignored).",
     )
     _common(p)
     p.add_argument("--robot", type=positive_int, required=True, metavar="I", help="1-based")
@@ -119,7 +138,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "plant",
         help="the plant emulator as a daemon on a CAN bus",
         description="The plant emulator (physics, sensors, motor drivers; the supervisor in "
-        "lockstep) on a python-can bus. Writes the CAN log, telemetry and summary.",
+        "lockstep) on a python-can bus, or on every bus of a scenario with several (--bus "
+        "NAME=CHANNEL for each). Writes the CAN log (bus b on logical channel b), telemetry "
+        "and summary.",
     )
     _common(p)
     p.add_argument(
@@ -144,9 +165,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "launch",
         help="plant + one controller per robot as supervised processes",
         description="Start the controllers, then the plant (and first the python-can-remote "
-        "server on 127.0.0.1 with --remote-server), supervise them, forward SIGINT/SIGTERM; "
-        "exit 3 if a daemon dies, 1 if the verdict fails. Merges their files into "
-        "telemetry.csv and summary.json.",
+        "server on 127.0.0.1 with --remote-server, one per bus), supervise them, forward "
+        "SIGINT/SIGTERM; exit 3 if a daemon dies, 1 if the verdict fails. Merges their files "
+        "into telemetry.csv and summary.json. A scenario with several buses takes --bus "
+        "NAME=CHANNEL for each: the plant gets every bus, each controller only its own.",
     )
     _common(p)
     p.add_argument(
@@ -205,12 +227,38 @@ def _out(args: argparse.Namespace, scn: Any) -> Path:
     return args.out if args.out is not None else Path("out") / scn.name
 
 
-def _bus(args: argparse.Namespace, filters: list[dict[str, Any]] | None = None) -> Any:
-    """The bus of ``args`` (a context manager: python-can buses shut down on exit)."""
+def _bus(
+    args: argparse.Namespace,
+    filters: list[dict[str, Any]] | None = None,
+    channel: str | None = None,
+) -> Any:
+    """The bus of ``args`` on ``channel`` (default ``--channel``): a context manager
+    (python-can buses shut down on exit)."""
     from firmware_model.bus import bus_config, open_configured
 
-    cfg = bus_config(args.interface, args.channel, args.bitrate)
+    cfg = bus_config(args.interface, channel or args.channel, args.bitrate)
     return open_configured(cfg, can_filters=filters)
+
+
+def _own_channel(args: argparse.Namespace, scn: Any, robot: int) -> str | None:
+    """A controller's channel: ``--bus`` of its robot's bus, else ``--channel``."""
+    from hil.errors import HilInitializationError
+
+    given = bus_channels_arg(args.bus)
+    names = scn.bus_names()
+    for name in given:
+        if name not in names:
+            raise HilInitializationError(
+                f"--bus {name}={given[name]}: {scn.name} has no bus {name!r} "
+                f"(buses: {', '.join(names)})"
+            )
+    own = names[scn.bus_of(robot)]
+    ch = given.get(own)
+    if ch is not None and args.channel is not None and ch != args.channel:
+        raise HilInitializationError(
+            f"--channel {args.channel} and --bus {own}={ch}: two channels for robot {robot}'s bus"
+        )
+    return ch or args.channel
 
 
 @contextlib.contextmanager
@@ -244,8 +292,9 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     )
     opts.check()
     filters = ControllerNode(scn, args.robot, codec).can_filters  # checks --robot too
+    channel = _own_channel(args, scn, args.robot)
     stop = threading.Event()
-    with _stop_signals(stop), _bus(args, filters) as bus:
+    with _stop_signals(stop), _bus(args, filters, channel) as bus:
         rep = ControllerDaemon(scn, args.robot, bus, codec=codec, opts=opts, stop=stop).run()
     return 0 if rep["end_reason"] in ("completed", "stopped") else 1
 
@@ -264,11 +313,15 @@ def _cmd_plant(args: argparse.Namespace) -> int:
         ready_file=args.ready_file,
         **_rt(args),
     )
+    from hil.run.bus import bus_channels
+
     opts.check()
     codec = load_dbc()
+    channels = bus_channels(scn, args.channel, bus_channels_arg(args.bus))
     stop = threading.Event()
-    with _stop_signals(stop), _bus(args) as bus:
-        daemon = PlantDaemon(scn, bus, codec=codec, opts=opts, stop=stop)
+    with _stop_signals(stop), contextlib.ExitStack() as stack:
+        buses = [stack.enter_context(_bus(args, None, ch)) for ch in channels]
+        daemon = PlantDaemon(scn, buses, codec=codec, opts=opts, stop=stop)
         rep = daemon.run()
     print(
         f"plant: {rep['end_reason']} after {rep['ticks']} ticks, {rep['frames_sent']} frames sent; "
@@ -282,14 +335,24 @@ def _cmd_launch(args: argparse.Namespace) -> int:
 
     from hil.daemons.launch import EXIT_DAEMON_DIED, run_launch
     from hil.daemons.merge import merge_run
+    from hil.errors import HilInitializationError
+    from hil.run.bus import bus_channels
 
     scn = _setup(args)
     out = _out(args, scn)
+    several = len(scn.bus_names()) > 1
+    given = bus_channels_arg(args.bus)
     bus_args: list[str] = []
+    channels: list[str] | None = None
+    if args.remote_server and (given or args.channel is not None):
+        raise HilInitializationError(
+            "--remote-server with --bus/--channel: the python-can-remote servers are the buses"
+        )
     if not args.remote_server:
         from firmware_model.bus import bus_config
 
-        cfg = bus_config(args.interface, args.channel, args.bitrate)
+        chs = bus_channels(scn, args.channel, given)
+        cfg = bus_config(args.interface, None if several else chs[0], args.bitrate)
         if cfg["interface"] == "virtual":
             print(
                 "pvfc-hil: error: --interface virtual is in-process only: use --remote-server "
@@ -298,7 +361,9 @@ def _cmd_launch(args: argparse.Namespace) -> int:
             )
             return EXIT_USAGE
         bus_args = ["--interface", str(cfg["interface"])]
-        if cfg.get("channel") is not None:
+        if several:
+            channels = [str(ch) for ch in chs]
+        elif cfg.get("channel") is not None:
             bus_args += ["--channel", str(cfg["channel"])]
         if cfg.get("bitrate") is not None:
             bus_args += ["--bitrate", str(cfg["bitrate"])]
@@ -326,6 +391,9 @@ def _cmd_launch(args: argparse.Namespace) -> int:
         bus_args,
         remote_server=args.remote_server,
         remote_port=args.remote_port,
+        bus_names=scn.bus_names(),
+        robot_bus=[scn.bus_of(i) for i in range(1, scn.n_robots + 1)],
+        channels=channels,
         extra=extra,
         controller_extra=ctrl_extra,
         plant_extra=plant_extra,

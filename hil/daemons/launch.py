@@ -1,7 +1,8 @@
 """``pvfc-hil launch``: plant + one controller per robot as supervised subprocesses.
 
 Start order: the python-can-remote server when asked (bound to 127.0.0.1 on
-a free port, serving a ``virtual`` bus), then every controller (each writes a
+a free port, serving a ``virtual`` bus; one per bus of a scenario with several),
+then every controller (each writes a
 ready file once it listens on the bus), then the plant — so no controller
 misses tick 0 of a lockstep run. The launcher then supervises: a daemon that
 exits non-zero ends the launch (the others get SIGTERM) with
@@ -23,7 +24,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -102,6 +103,13 @@ class Launch:
         More options for every daemon (``--duration`` …).
     ready_timeout_s : float
         Longest wait for a controller to listen on the bus.
+    controller_extra, plant_extra : list of str
+        More options for the controllers / the plant.
+    plant_bus_args : list of str
+        Bus options for the plant alone (``--bus NAME=CHANNEL`` per bus of a scenario
+        with several).
+    controller_bus_args : mapping of int to list of str
+        Bus options for robot i's controller alone (``--channel`` of its bus).
     """
 
     def __init__(
@@ -115,6 +123,8 @@ class Launch:
         ready_timeout_s: float = 60.0,
         controller_extra: Sequence[str] = (),
         plant_extra: Sequence[str] = (),
+        plant_bus_args: Sequence[str] = (),
+        controller_bus_args: Mapping[int, Sequence[str]] | None = None,
     ) -> None:
         self.mode = mode
         self.out_dir = out_dir
@@ -132,13 +142,16 @@ class Launch:
                     str(i),
                     "--ready-file",
                     str(out_dir / f"r{i}.ready"),
+                    *(controller_bus_args or {}).get(i, ()),
                     *controller_extra,
                 ],
                 out_dir / f"r{i}.log",
             )
             for i in range(1, n_robots + 1)
         ]
-        self.plant = Daemon("plant", [*base, "plant", *common, *plant_extra], out_dir / "plant.log")
+        self.plant = Daemon(
+            "plant", [*base, "plant", *common, *plant_bus_args, *plant_extra], out_dir / "plant.log"
+        )
         self.failed: list[str] = []
         self.signalled: int | None = None
         self._stop = threading.Event()
@@ -244,24 +257,57 @@ def run_launch(
     *,
     remote_server: bool = False,
     remote_port: int | None = None,
+    bus_names: Sequence[str] | None = None,
+    robot_bus: Sequence[int] | None = None,
+    channels: Sequence[str] | None = None,
     extra: Sequence[str] = (),
     controller_extra: Sequence[str] = (),
     plant_extra: Sequence[str] = (),
 ) -> tuple[int, Launch, dict[str, Any]]:
-    """Start the server (optionally), run a :class:`Launch`; returns (status, launch, info)."""
+    """Start the server(s) (optionally), run a :class:`Launch`; returns (status, launch, info).
+
+    A scenario with several buses gives ``bus_names`` (its buses), ``robot_bus`` (robot
+    i's bus index at ``i − 1``) and, without ``remote_server``, ``channels`` (one per bus;
+    ``bus_args`` then carries only interface and bit rate). With ``remote_server`` each bus
+    gets its own python-can-remote server (``remote_port`` for the first, free ports
+    for the others). The plant gets ``--bus NAME=CHANNEL`` for every bus, each controller
+    ``--channel`` of its own.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     from hil.daemons.remote import free_port, remote_url, start_remote_server
 
-    server = None
+    names = list(bus_names or ["bus"])
+    several = len(names) > 1
+    if several and (robot_bus is None or len(robot_bus) != n_robots):
+        raise ValueError(f"robot_bus: need the bus of each of {n_robots} robots")
+    servers: list[Daemon] = []
     info: dict[str, Any] = {}
     handlers: dict[int, Any] = {}
     t0 = time.monotonic()
     try:
         if remote_server:
-            port = remote_port or free_port()
-            server = start_remote_server(port, out_dir / "remote-server.log")
-            bus_args = ["--interface", "remote", "--channel", remote_url(port)]
-            info["remote"] = remote_url(port)
+            urls = []
+            for b, name in enumerate(names):
+                port = (remote_port if b == 0 else None) or free_port()
+                log = "remote-server.log" if not several else f"remote-server-{name}.log"
+                servers.append(start_remote_server(port, out_dir / log))
+                urls.append(remote_url(port))
+            if several:
+                bus_args, channels = ["--interface", "remote"], urls
+                info["remote"] = dict(zip(names, urls, strict=True))
+            else:
+                bus_args = ["--interface", "remote", "--channel", urls[0]]
+                info["remote"] = urls[0]
+        plant_bus: list[str] = []
+        ctrl_bus: dict[int, list[str]] = {}
+        if several:
+            if channels is None or len(channels) != len(names):
+                raise ValueError(f"channels: need one per bus of {names}")
+            for name, ch in zip(names, channels, strict=True):
+                plant_bus += ["--bus", f"{name}={ch}"]
+            assert robot_bus is not None
+            ctrl_bus = {i + 1: ["--channel", channels[b]] for i, b in enumerate(robot_bus)}
+            info["channels"] = dict(zip(names, channels, strict=True))
         launch = Launch(
             scenario,
             n_robots,
@@ -271,6 +317,8 @@ def run_launch(
             extra,
             controller_extra=controller_extra,
             plant_extra=plant_extra,
+            plant_bus_args=plant_bus,
+            controller_bus_args=ctrl_bus,
         )
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -279,8 +327,9 @@ def run_launch(
     finally:
         for signum, h in handlers.items():
             signal.signal(signum, h)
-        if server is not None:
+        for server in servers:
             server.signal(signal.SIGTERM)
+        for server in servers:
             if server.wait(5.0) is None:
                 server.kill()
             server.close()

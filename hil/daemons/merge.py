@@ -34,6 +34,8 @@ def run_fields(plant: dict[str, Any], ctrls: dict[str, dict[str, Any]]) -> dict[
         # measured at each controller's decoders (its report), not assumed
         "foreign_frames_decoded": sum(c["foreign_decoded"] for c in ctrls.values()),
         "mode": plant["mode"],
+        # per bus: robots, logical channel in the plant's CAN log, the plant's frame counts
+        "buses": plant.get("buses", {}),
     }
 
 

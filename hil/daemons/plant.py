@@ -22,6 +22,10 @@ against controller daemons in other processes:
     lockstep. Plant tick j is deadline j: after an overrun the skipped ticks
     are integrated without frames (the emulated world does not pause).
 
+A scenario with ``buses:`` gives the daemon one open bus per bus: robot i's
+frames go on robot i's bus, the global ones (Sync, PlantStatus, PlantTiming and
+the lockstep supervisor's) on every bus (:mod:`hil.daemons.ports`).
+
 In both modes it watches each robot's ``R{i}_Status`` heartbeat
 (:mod:`hil.daemons.heartbeats`): one missing for ``dbc.HEARTBEAT_MISSES`` Status
 cycles disables that robot's motor driver (torque off) until the heartbeat
@@ -29,7 +33,8 @@ returns, and is reported. The lockstep wait is :mod:`hil.daemons.lockstep_wait`;
 the skeleton (options, ``run()``, reporting) is
 :class:`firmware_model.daemon_base.DaemonBase`.
 
-Outputs (``out_dir``): the CAN log of everything the plant saw and sent,
+Outputs (``out_dir``): the CAN log of everything the plant saw and sent (bus b
+on logical channel b),
 ``plant_telemetry.npy`` (exact), ``telemetry.csv`` and ``summary.json`` (also
 as ``summary_bus.json``) computed with what the bus tells about the
 controllers (``AugEnergy`` of ``R{i}_Status``, 0.05 J), and ``plant.json``
@@ -40,9 +45,11 @@ after the run.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -61,7 +68,9 @@ from firmware_model.telemetry import NodeRow, node_row
 from hil.daemons.heartbeats import HeartbeatWatch
 from hil.daemons.lockstep_wait import LockstepWait
 from hil.daemons.merge import run_fields
+from hil.daemons.ports import PortGroup
 from hil.errors import HilInitializationError
+from hil.run.bus import bus_layout
 from hil.run.lockstep import PlantTicker
 from hil.run.recorder import Recorder
 
@@ -104,14 +113,17 @@ class PlantOptions(DaemonOptions):
 
 
 class PlantDaemon(DaemonBase):
-    """The plant of ``scn`` on ``bus`` for ``scn.duration_s`` or until ``stop``.
+    """The plant of ``scn`` on its bus(es) for ``scn.duration_s`` or until ``stop``.
 
     Parameters
     ----------
     scn : Scenario
         The validated scenario (its ``duration_s`` is the run's length).
-    bus : can.BusABC
-        An open bus (the caller shuts it down).
+    bus : can.BusABC or sequence of can.BusABC
+        An open bus, or one per bus of a scenario with ``buses:`` in its order (the
+        caller shuts them down). Robot i's frames go on robot i's bus, the global ones
+        on every bus (:class:`hil.daemons.ports.PortGroup`); the CAN log has bus b on
+        logical channel b.
     codec : Codec, optional
         The bus contract.
     opts : PlantOptions, optional
@@ -123,7 +135,7 @@ class PlantDaemon(DaemonBase):
     def __init__(
         self,
         scn: Scenario,
-        bus: can.BusABC,
+        bus: can.BusABC | Sequence[can.BusABC],
         *,
         codec: Codec | None = None,
         opts: PlantOptions | None = None,
@@ -133,7 +145,14 @@ class PlantDaemon(DaemonBase):
         super().__init__("plant", self.opts, stop)
         self.codec = codec = codec or load_dbc()
         self.scn = scn
-        self.bus = bus
+        self.buses = [bus] if isinstance(bus, can.BusABC) else list(bus)
+        self.layout = bus_layout(scn, codec)
+        if len(self.buses) != self.layout.n:
+            names = ", ".join(self.layout.names)
+            raise HilInitializationError(
+                f"plant: {len(self.buses)} bus(es) given, {scn.name} has {self.layout.n} "
+                f"({names}): one open bus per bus, in that order"
+            )
         self.ticker = PlantTicker(scn, codec)
         self.plant = self.ticker.plant
         self.n = n = scn.n_robots
@@ -168,7 +187,21 @@ class PlantDaemon(DaemonBase):
         )
         self.superseded = [0] * n  # realtime: commands replaced by a newer one in the same period
         self.lost_ticks = 0  # realtime: ticks integrated without frames (skipped deadlines)
-        self.port = BusPort(bus, "plant", self._record, self.opts.sleep)
+        one = self.layout.n == 1
+        self.recorded_per_bus = [0] * self.layout.n
+        self.port = PortGroup(
+            [
+                BusPort(
+                    b,
+                    "plant" if one else f"plant@{name}",
+                    functools.partial(self._record, bus=i),
+                    self.opts.sleep,
+                )
+                for i, (b, name) in enumerate(zip(self.buses, self.layout.names, strict=True))
+            ],
+            self.layout,
+            self.opts.clock,
+        )
         self.ticks_done = 0
         self._t0 = 0.0
         self.summary: dict[str, Any] = {}
@@ -177,8 +210,9 @@ class PlantDaemon(DaemonBase):
     def _open(self) -> None:
         self.recorder = Recorder(self.log_path)
 
-    def _record(self, msg: can.Message) -> None:
-        self.recorder.write(msg)
+    def _record(self, msg: can.Message, bus: int = 0) -> None:
+        self.recorder.write(msg, bus)
+        self.recorded_per_bus[bus] += 1
 
     def _send(self, frames: list[can.Message], stamp: float | None = None) -> None:
         self.port.send(frames, stamp)
@@ -186,14 +220,14 @@ class PlantDaemon(DaemonBase):
     def _recv(self, timeout: float, handle: bool = True) -> can.Message | None:
         msg = self.port.recv(timeout)
         if msg is not None and handle:
-            self._handle(msg)
+            self._handle(msg, self.port.last_bus)
         return msg
 
-    def _handle(self, msg: can.Message) -> None:
+    def _handle(self, msg: can.Message, bus: int = 0) -> None:
         i_cmd = self._cmd_ids.get(msg.arbitration_id)
         if self.wait.final_tick and i_cmd is not None and self.plant.commands_this_tick[i_cmd]:
             return  # after its last answer a controller sends its shutdown command
-        self.plant.receive(msg)
+        self.plant.receive(msg, bus)
         entry = self._status.get(msg.arbitration_id)
         if entry is None or msg.is_extended_id:
             return
@@ -255,8 +289,10 @@ class PlantDaemon(DaemonBase):
         def body(tick: Tick) -> bool:
             j = state["j"]
             frames = []
+            on_bus = []
             while (msg := self._recv(0.0, handle=False)) is not None:
                 frames.append(msg)
+                on_bus.append(self.port.last_bus)
             # the frames of the period that ended (commands answering tick j−1: the
             # plant's tick is still j−1, so they act from tick j−1+delay). Of several
             # commands of one robot only the newest reaches the motor driver
@@ -269,7 +305,7 @@ class PlantDaemon(DaemonBase):
                 if aid in cmd_ids and newest[aid] != idx:
                     self.superseded[cmd_ids[aid]] += 1
                     continue
-                self._handle(msg)
+                self._handle(msg, on_bus[idx])
             # deadlines skipped by an overrun: the emulated world does not pause;
             # those ticks are integrated, their frames are lost
             while j < min(tick.index, n_ticks):
@@ -319,6 +355,19 @@ class PlantDaemon(DaemonBase):
             "frames_received": self.port.frames_received,
             "frames_recorded": self.recorder.count,
             "send_errors": self.port.send_errors,
+            "buses": {
+                name: {
+                    "robots": list(self.layout.robots[b]),
+                    "log_channel": b,
+                    "frames_recorded": self.recorded_per_bus[b],
+                    "frames_sent": port.frames_sent,
+                    "frames_received": port.frames_received,
+                    "send_errors": port.send_errors,
+                }
+                for b, (name, port) in enumerate(
+                    zip(self.layout.names, self.port.ports, strict=True)
+                )
+            },
             "lost_ticks": self.lost_ticks,
             "rejected": dict(self.plant.counters.rejected),
             "robots": {

@@ -1,4 +1,4 @@
-"""Plant and controller daemons as threads of one process on one virtual bus (tests, checks)."""
+"""Plant and controller daemons as threads of one process on virtual buses (tests, checks)."""
 
 from __future__ import annotations
 
@@ -14,17 +14,20 @@ def run_threads(
     out_dir: Path | None,
     *,
     channel: str | None = None,
+    channels: dict[str, str] | None = None,
     controller_opts: dict[str, Any] | None = None,
     plant_opts: dict[str, Any] | None = None,
     stop: threading.Event | None = None,
     join_timeout_s: float = 5.0,
 ) -> dict[str, Any]:
-    """Plant and controller daemons as threads of this process on one virtual bus.
+    """Plant and controller daemons as threads of this process on virtual buses.
 
     The same daemon code as :func:`~hil.daemons.launch.run_launch`, without
-    processes or a bridge (tests, quick checks). Returns ``{"plant": report,
-    "r1": …}``; with ``out_dir`` the daemons' files are written and merged
-    (:func:`~hil.daemons.merge.merge_run`).
+    processes or a bridge (tests, quick checks): one virtual channel per bus of the
+    scenario (``channel`` for a one-bus scenario, ``channels`` by bus name, else fresh
+    ones), each controller on its robot's bus, the plant on every bus. Returns
+    ``{"plant": report, "r1": …}``; with ``out_dir`` the daemons' files are written and
+    merged (:func:`~hil.daemons.merge.merge_run`).
 
     When the plant is done, lockstep controllers end by themselves after the
     last tick; a plant that ended early (an unstable run, a stop) or a
@@ -36,9 +39,11 @@ def run_threads(
     from firmware_model.daemon import ControllerDaemon, ControllerOptions
     from hil.daemons.merge import merge_run
     from hil.daemons.plant import PlantDaemon, PlantOptions
-    from hil.run.bus import unique_virtual_channel
+    from hil.run.bus import bus_channels, unique_virtual_channel
 
-    ch = channel or unique_virtual_channel("pvfc-daemons")
+    chs = bus_channels(
+        scn, channel, channels, default=lambda _name: unique_virtual_channel("pvfc-daemons")
+    )
     stop = stop or threading.Event()
     buses = []
     reports: dict[str, Any] = {}
@@ -46,14 +51,14 @@ def run_threads(
     try:
         ctrls = []
         for i in range(1, scn.n_robots + 1):
-            bus = open_bus("virtual", ch)
+            bus = open_bus("virtual", chs[scn.bus_of(i)])
             buses.append(bus)
             opts = ControllerOptions(mode=mode, out_dir=out_dir, **(controller_opts or {}))
             ctrls.append(ControllerDaemon(scn, i, bus, opts=opts, stop=stop))
-        pbus = open_bus("virtual", ch)
-        buses.append(pbus)
+        pbuses = [open_bus("virtual", ch) for ch in chs]
+        buses.extend(pbuses)
         popts = PlantOptions(mode=mode, out_dir=out_dir, **(plant_opts or {}))
-        plant = PlantDaemon(scn, pbus, opts=popts, stop=stop)
+        plant = PlantDaemon(scn, pbuses, opts=popts, stop=stop)
 
         def run(name: str, d: Any) -> None:
             try:
