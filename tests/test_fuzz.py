@@ -38,13 +38,14 @@ K = MessageKind
 
 EXAMPLES = 45  # hypothesis examples: one episode each
 WARMUP_TICKS = 10  # 25 ms of valid streams; every node is in RUN from the first tick
-FUZZ_TICKS = 600  # 1.5 s at 400 Hz per episode, 1..4 mutations per tick
-# bounds, each below what 7 runs of 45 × 600 ticks measured (other seeds every run)
-MIN_FRAMES = 50_000  # fuzzed frames in all (measured 54 100-54 500)
-MIN_REACHED_NODE_SHARE = 0.30  # of the frames of a kind a node reads (measured 36.0-37.2 %)
-MIN_REACHED_SHARE = 0.20  # of all fuzzed frames (measured 23.6-24.4 %)
-MIN_RUN_SHARE = 0.70  # of fuzz ticks, per node, whose step ran the law (measured 0.79-0.87)
-MIN_PER_CLASS = 1_500  # fuzzed frames of each mutation class and each kind (rarest ≈ 2 600)
+FUZZ_TICKS = 600  # 1.2 s at 500 Hz per episode, 1..4 mutations per tick
+# bounds, each below what 7 runs of 45 × 600 ticks measured (other seeds every run; triangle3
+# at 500 Hz since issue 11)
+MIN_FRAMES = 50_000  # fuzzed frames in all (measured 54 050-54 440)
+MIN_REACHED_NODE_SHARE = 0.30  # of the frames of a kind a node reads (measured 33.3-33.9 %)
+MIN_REACHED_SHARE = 0.20  # of all fuzzed frames (measured 21.7-22.3 %)
+MIN_RUN_SHARE = 0.70  # of fuzz ticks, per node, whose step ran the law (measured 0.72-0.84)
+MIN_PER_CLASS = 1_500  # fuzzed frames of each mutation class and each kind (rarest ≈ 2 700)
 TICK_MAX = (1 << 32) - 1  # Sync.Tick is 32 bits
 SENSOR_GAP = 3  # ticks between two mutations of one robot's sensor streams (hold budget: 3)
 
@@ -651,8 +652,8 @@ def test_fuzzed_frames_inside_valid_e2e_reach_the_control_law(
     """≥ 50 000 fuzzed frames, ≥ 30 % of those aimed at a node reach its law; nothing escapes.
 
     A frame reaches the law when a node's inputs accepted it (E2E, range, plausibility) and
-    that node's next step ran ``controller.step`` on it. Measured: ≈ 24 % of all fuzzed frames,
-    ≈ 37 % of the frames of a kind a node reads. The rest are what the checks must reject
+    that node's next step ran ``controller.step`` on it. Measured: ≈ 22 % of all fuzzed frames,
+    ≈ 34 % of the frames of a kind a node reads. The rest are what the checks must reject
     (counter jumps of 3 or more, repeats, reorders, DLC changes, one raw step beyond the range,
     wheel counters at their limits that fail the odometry gate, saturation flags, stale Sync
     ticks), what no law reads (the plant-bound MotorCmd/Status, foreign and random ids), and
