@@ -369,6 +369,10 @@ def test_the_documented_rate_choice_matches_the_analysis(
         scn = config.with_overrides(seed, {"timing.control_rate_hz": rate})
         u = bl.busload(scn, codec).utilization
         assert f"≈ {round(100 * float(u))} %" in bl.RATE_CHOICE
+    three = bl.busload(config.load_file("triangle3"), codec).utilization  # all on one bus
+    assert f"Three robots on one bus at 500 Hz would need ≈ {round(100 * float(three))} %" in (
+        bl.RATE_CHOICE
+    )
 
 
 # -------------------------------------------------------------- several buses (issue 11 §3)

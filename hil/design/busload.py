@@ -65,7 +65,9 @@ RATE_CHOICE = (
     "seed_gamma1, is unstable at either rate). CAN FD would pack "
     "all robots' sensors into one frame and make 1 kHz cheap, but needs FD controllers and "
     "transceivers on every node and a stronger CRC profile than the 8-bit E2E P11 for long "
-    "payloads; classical CAN at 500 Hz leaves the margin without that."
+    "payloads; classical CAN at 500 Hz leaves the margin without that. Three robots on one bus "
+    "at 500 Hz would need ≈ 64 %: a team of more than two puts its robots on several buses "
+    "(the scenario's buses:, e.g. triangle3 on two, fleet8 on four), each analysed on its own."
 )
 
 
