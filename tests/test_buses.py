@@ -301,3 +301,21 @@ def test_launch_on_two_buses_over_two_bridges(tmp_path: Path) -> None:
     assert_same_metrics(ref.summary, summary)
     a, b = per_channel(tmp_path / "in" / "can.blf"), per_channel(out / "can.blf")
     assert set(a) == set(b) and all(b[k][: len(v)] == v for k, v in a.items())
+
+
+def test_a_robots_frame_on_another_bus_is_rejected_by_the_plant() -> None:
+    """R3_MotorCmd belongs on bus 'b': the same frame on bus 'a' never reaches the driver."""
+    from hil.emulator.node import PlantNode
+
+    plant = PlantNode(config.load_file("triangle3"), CODEC)
+    plant.begin_tick(0)
+    tx = CODEC.sender(K.MOTOR_CMD, 3)
+    plant.receive(tx.message({"Mode": 1, "TorqueRight": 0.1, "TorqueLeft": 0.1}), 0)
+    assert plant.counters.rejected == {"MotorCmd:WRONG_BUS": 1}
+    assert plant.commands_this_tick == [0, 0, 0]
+    plant.receive(tx.message({"Mode": 1, "TorqueRight": 0.1, "TorqueLeft": 0.1}), 1)
+    assert plant.commands_this_tick == [0, 0, 1] and plant.counters.accepted == 1
+    one = PlantNode(short("seed_circle"), CODEC)  # one bus: everything is on bus 0
+    one.receive(CODEC.sender(K.MOTOR_CMD, 2).message({"Mode": 1, "TorqueRight": 0.0,
+                                                     "TorqueLeft": 0.0}))  # fmt: skip
+    assert one.counters.rejected == {} and one.counters.accepted == 1

@@ -232,6 +232,8 @@ class PlantDaemon(DaemonBase):
         if entry is None or msg.is_extended_id:
             return
         i, rx = entry
+        if bus != self.plant.bus_of[i]:
+            return  # not robot i's bus: rejected by the plant node (WRONG_BUS)
         if not rx.check(msg.data).ok:
             return
         v = rx.decode(msg.data)

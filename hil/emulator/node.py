@@ -132,6 +132,8 @@ class PlantNode:
         # each bus carries its own copy of the Supervisor frame (its own E2E stream): one
         # receiver per bus, so the copies on the other buses are not taken for repeats
         self.n_buses = len(scenario.bus_names())
+        #: bus index of each robot (0-based robots): its commands and status count only there
+        self.bus_of = [scenario.bus_of(i + 1) for i in range(n)]
         self._rx_supervisor = [self._rx[codec.frame_id(K.SUPERVISOR)][2]] + [
             codec.receiver(K.SUPERVISOR) for _ in range(self.n_buses - 1)
         ]
@@ -219,6 +221,10 @@ class PlantNode:
         kind, i, rx = entry
         if kind is K.SUPERVISOR and bus:
             rx = self._rx_supervisor[bus]
+        elif i >= 0 and bus != self.bus_of[i]:
+            # robot i's frame on another robot's bus: miswired, or someone else's sender
+            self.counters.rejected[f"{kind.value}:WRONG_BUS"] += 1
+            return
         res = rx.check(msg.data)  # type: ignore[attr-defined]
         if kind is K.MOTOR_CMD and self._command_conflict(i, res.status, bytes(msg.data)):
             return
