@@ -21,7 +21,7 @@ from hil.cli.common import EXIT_VERDICT
 from hil.cli.main import main
 from hil.design.gaincheck import check_scenario
 
-SHIPPED_OK = ("seed_circle", "agv_heavy", "triangle3")
+SHIPPED_OK = ("seed_circle", "agv_heavy", "triangle3", "fleet8")
 
 Ks = st.floats(1.0, 500.0)
 dts = st.sampled_from([1e-3, 2e-3, 4e-3, 5e-3, 1e-2])

@@ -107,7 +107,21 @@ def test_heavy_agvs_with_the_seeds_choices_diverge(override: dict[str, object]) 
 
 
 def test_three_robots_converge_by_the_same_criteria() -> None:
+    """triangle3: at 500 Hz on two buses."""
     r = run_lockstep(config.load_file("triangle3"))
     s = r.summary
     assert s["verdict"] == "converged", s
     assert s["radial_rms_before_m"] <= 0.002 and s["radial_rms_after_m"] <= 0.002
+    assert [b["robots"] for b in s["buses"].values()] == [[1, 2], [3]]
+
+
+def test_eight_robots_on_four_buses_converge_by_the_same_criteria() -> None:
+    scn = config.load_file("fleet8")
+    r = run_lockstep(scn)
+    s = r.summary
+    assert s["verdict"] == "converged", s
+    assert all(s["checks"].values()) and s["recovery_time_s"] <= scn.metrics.recovery_s
+    assert s["ticks"] == round(scn.duration_s * 500.0)
+    assert len(s["buses"]) == 4 and r.frames_recorded == r.frames_sent
+    assert s["foreign_frames_decoded"] == 0
+    assert all(not rej for rej in s["rejected_frames"].values())
