@@ -18,7 +18,7 @@ from __future__ import annotations
 import errno
 import logging
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import can
 
@@ -136,6 +136,22 @@ def drain(bus: can.BusABC) -> list[can.Message]:
     while (msg := bus.recv(timeout=0.0)) is not None:
         out.append(msg)
     return out
+
+
+class Port(Protocol):
+    """What a daemon needs of its connection: one bus (:class:`BusPort`) or several."""
+
+    @property
+    def frames_sent(self) -> int: ...
+    @property
+    def frames_received(self) -> int: ...
+    @property
+    def send_errors(self) -> int: ...
+    @property
+    def down(self) -> str | None: ...
+
+    def send(self, frames: list[can.Message], stamp: float | None = None) -> None: ...
+    def recv(self, timeout: float) -> can.Message | None: ...
 
 
 class BusPort:

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
-from firmware_model.bus import BusPort
+from firmware_model.bus import Port
 from firmware_model.errors import NodeInitializationError
 from firmware_model.reports import json_safe
 from firmware_model.scheduler import (
@@ -123,7 +123,7 @@ class DaemonBase:
     """
 
     #: the daemon's connection to the bus: send/receive, counters, "interface down"
-    port: BusPort
+    port: Port
 
     def __init__(self, name: str, opts: DaemonOptions, stop: threading.Event | None = None) -> None:
         opts.check()
