@@ -200,9 +200,12 @@ class Inputs:
         mark = rx.mark()
         res = rx.check(msg.data)
         if kind is K.SYNC and res.status not in _CORRUPT and self._stale_sync(rx, msg.data):
-            # a SYNC from the past (replayed, reordered) — whatever its counter says: it
-            # must not move the E2E sequence, or the genuine SYNC after it is lost
-            rx.rewind(mark)
+            # a SYNC from the past (replayed, reordered). Out of sequence as well, it is not
+            # the genuine sender's next frame: it must not move the E2E sequence, or the
+            # genuine SYNC after it would be lost. In sequence, it is the sender's next frame
+            # (stale only because a newer tick came first): the sequence moves on with it.
+            if res.status is not E2EStatus.OK:
+                rx.rewind(mark)
             self.counters.rejected["stale_sync"] += 1
             self.latch.raise_(FaultFlag.E2E_SEQUENCE, now)
             return None

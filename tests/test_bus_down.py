@@ -128,7 +128,7 @@ def test_cli_says_it_in_one_line_with_exit_4(
 ) -> None:
     import hil.cli.daemons as daemons
 
-    def dead_bus(_args: Any, _filters: Any = None) -> can.BusABC:
+    def dead_bus(_args: Any, _filters: Any = None, _channel: Any = None) -> can.BusABC:
         return GoesDown(open_bus("virtual", unique_virtual_channel("down")), after=0)
 
     monkeypatch.setattr(daemons, "_bus", dead_bus)

@@ -44,7 +44,11 @@ FUZZ_TICKS = 600  # 1.2 s at 500 Hz per episode, 1..4 mutations per tick
 MIN_FRAMES = 50_000  # fuzzed frames in all (measured 54 050-54 440)
 MIN_REACHED_NODE_SHARE = 0.30  # of the frames of a kind a node reads (measured 33.3-33.9 %)
 MIN_REACHED_SHARE = 0.20  # of all fuzzed frames (measured 21.7-22.3 %)
-MIN_RUN_SHARE = 0.70  # of fuzz ticks, per node, whose step ran the law (measured 0.72-0.84)
+# of fuzz ticks, per node, whose step ran the law: robots 1-2 measured 0.77-0.85; robot 3
+# 0.67-0.69 since stale SYNCs no longer move the E2E sequence and the odometry gate re-acquires
+# (its joint forces under fuzzed force readings make its gate reject more genuine frames, and
+# each time its stream times out it goes through SAFE_STOP, RESET and READY again)
+MIN_RUN_SHARE = 0.60
 MIN_PER_CLASS = 1_500  # fuzzed frames of each mutation class and each kind (rarest ≈ 2 700)
 TICK_MAX = (1 << 32) - 1  # Sync.Tick is 32 bits
 SENSOR_GAP = 3  # ticks between two mutations of one robot's sensor streams (hold budget: 3)

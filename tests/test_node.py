@@ -71,6 +71,9 @@ class SpyReceiver:
     def reset(self) -> None:
         self.rx.reset()
 
+    def __getattr__(self, name: str) -> object:  # mark, rewind, …: not a decode
+        return getattr(self.rx, name)
+
 
 def spy_on_decoding(node: ControllerNode, seen: list[int]) -> None:
     """Route every codec access of ``node`` through :class:`SpyReceiver`."""
