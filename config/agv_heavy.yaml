@@ -78,3 +78,31 @@ field:
 
 disturbances:
   - {start_s: 15.0, end_s: 20.0, force_N: [20.0, 0.0]}
+
+# Safety goals (ISO 26262 style; issue 12). [gap] a fenced workshop cell: nobody inside
+# while the team runs; the hazards are the beam leaving its aisle (H1), a team too fast
+# to stop inside it (H2) and a drive beyond its rating (H3).
+safety_goals:
+  ftti_ms:
+    limit: 150.0
+    reason: >
+      H1. One AGV's drive held at its torque limit (6 N·m on both wheels: F = 2τ/r_w =
+      150 N) pushes the 28 kg team (beam 8 kg, AGVs 10 kg each) at 5.4 m/s²: in 150 ms
+      the beam moves ½at² = 6 cm, inside the 10 cm excursion goal (SG2).
+  max_excursion_m:
+    limit: 0.10
+    reason: >
+      H1. The cell's aisle leaves ±10 cm around the 2 m circle for the beam's centre
+      (AGVs 0.5 m wide, 1.5 m beam, fences 0.5 m from the track); 10 cm is 50 times the
+      nominal tracking error (metrics.radial_rms_max_m = 2 mm).
+  max_energy_J:
+    limit: 15.0
+    reason: >
+      H2. The SAFE_STOP damping (0.5 N·m·s/rad on 4 wheels: 4c/r_w² = 312 N·s/m) takes the
+      28 kg team from 15 J (1.0 m/s, five times its task speed) to rest in M·v/312 = 9.3 cm,
+      inside SG2's 10 cm.
+  torque_limit_Nm:
+    limit: 6.0
+    reason: >
+      H3. The AGVs' hub motors are rated 6 N·m peak (the bus carries ±6.55 N·m); above it
+      the motor's thermal and gear ratings are exceeded.

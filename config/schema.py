@@ -17,6 +17,8 @@ from config.faults import Fault
 
 #: Relative tolerance for "sums to 1" and "centroid at the centre of mass".
 SUM_TOL = 1e-6
+#: A safety goal's reason shorter than this (characters) cannot state a hazard and a number.
+MIN_REASON_CHARS = 30
 
 
 class _Model(BaseModel):
@@ -282,6 +284,67 @@ class GainCheckCfg(_Model):
     max_g_frac: Annotated[float, _f(0.0, 1.0, gt=True)] = 0.9
 
 
+# ---------------------------------------------------------- safety goals
+class _Goal(_Model):
+    """One safety goal: a limit (its unit is in the goal's key) and the reason for its value.
+
+    ``reason`` says which hazard the value comes from and how (numbers, not
+    adjectives): ``pvfc-hil check-safety`` prints it next to the verdict.
+    """
+
+    reason: Annotated[str, Field(min_length=1, max_length=4000)]
+
+    @model_validator(mode="after")
+    def _reasoned(self) -> _Goal:
+        if len(" ".join(self.reason.split())) < MIN_REASON_CHARS:
+            raise ValueError(
+                f"reason = {self.reason!r}: must state the hazard the limit comes from "
+                f"(at least {MIN_REASON_CHARS} characters)"
+            )
+        return self
+
+
+class FttiGoal(_Goal):
+    limit: Annotated[float, _f(0.0, 1e5, gt=True)]
+
+
+class ExcursionGoal(_Goal):
+    limit: Annotated[float, _f(0.0, 100.0, gt=True)]
+
+
+class EnergyGoal(_Goal):
+    limit: Annotated[float, _f(0.0, 1e6, gt=True)]
+
+
+class TorqueGoal(_Goal):
+    limit: Annotated[float, _f(0.0, 1000.0, gt=True)]
+
+
+class SafetyGoals(_Model):
+    """Safety goals of the scenario in the style of ISO 26262 (issue 12).
+
+    Each goal is the top-level requirement a hazard of the team puts on every
+    fault; none has a default, so a scenario is never "safe" by omission.
+
+    * ``ftti_ms`` (SG1): fault-tolerant time interval — from a fault's onset
+      to every drive in a safe state (torque off or the dissipative SAFE_STOP
+      law), and no drive uncontrolled (a held command, a law fed with held
+      sensor values, a team split into stopped and driving robots) for longer.
+    * ``max_excursion_m`` (SG2): the largest distance of the object's centre
+      from its path during and after a fault.
+    * ``max_energy_J`` (SG3): the largest rise of the team's kinetic energy
+      above its value at the fault's onset — the energy the drives inject into
+      the motion (what they spend against friction is not in it).
+    * ``torque_limit_Nm`` (SG4): the largest wheel torque any drive may apply,
+      at any time; every ``robots[i].motor.torque_limit_Nm`` must be within it.
+    """
+
+    ftti_ms: FttiGoal
+    max_excursion_m: ExcursionGoal
+    max_energy_J: EnergyGoal
+    torque_limit_Nm: TorqueGoal
+
+
 # --------------------------------------------------------------- scenario
 class Scenario(_Model):
     name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
@@ -296,6 +359,8 @@ class Scenario(_Model):
     disturbances: list[Disturbance] = []
     metrics: MetricsCfg = MetricsCfg()
     gain_check: GainCheckCfg = GainCheckCfg()
+    #: no default goals: without this section the campaign and check-safety refuse to judge
+    safety_goals: SafetyGoals | None = None
     faults: list[Fault] = []
 
     @property

@@ -123,3 +123,40 @@ disturbances:
   - start_s: 15.0                # [seeds] (10, 0) N from 15 s to 20 s
     end_s: 20.0
     force_N: [10.0, 0.0]
+
+# Safety goals (ISO 26262 style; issue 12). Each limit carries its unit in its key
+# and its reason: the hazard it comes from, with numbers. [gap] the seeds have no
+# hazard analysis; the lab (lane, gear motors, bumpers) is this project's choice.
+# `pvfc-hil check-safety` derives every fault path's worst-case detection + reaction
+# time and compares it with the FTTI; `pvfc-hil campaign` judges every fault run
+# against all four. The hazards of this team: the rod is rigid, so a robot that
+# stops, coasts or drives a stale command while its partner drives drags the rod
+# off its path (H1); a team too fast to stop inside its lane (H2); a drive beyond its
+# rating breaks its gear (H3).
+safety_goals:
+  ftti_ms:
+    limit: 100.0
+    reason: >
+      H1. Worst credible fault: one robot's drive keeps a held or stale command at the
+      torque limit (SG4, 0.5 N·m on both wheels: F = 2τ/r_w = 33 N) on the 4 kg team
+      (rod 2 kg, robots 1 kg each): a = 8.3 m/s², so in 100 ms the object moves
+      ½at² = 4.2 cm, inside the 5 cm excursion goal (SG2).
+  max_excursion_m:
+    limit: 0.05
+    reason: >
+      H1. The lab marks a lane of ±5 cm around the 1 m circle for the rod's centre, so that
+      the two 16 cm wide robots stay on a 0.5 m wide track clear of the lab's fixtures; 5 cm
+      is 25 times the nominal tracking error (metrics.radial_rms_max_m = 2 mm).
+  max_energy_J:
+    limit: 0.5
+    reason: >
+      H2. Once the drives are safe, the SAFE_STOP damping (c = 0.01 N·m·s/rad on 4 wheels:
+      4c/r_w² = 44 N·s/m) must bring the team to rest inside the excursion goal: from 0.5 J
+      (the 4 kg team at 0.5 m/s, five times its task speed) that takes M·v/44 = 4.5 cm,
+      inside SG2's 5 cm.
+  torque_limit_Nm:
+    limit: 0.5
+    reason: >
+      H3. The gear motors' rated peak output torque is 0.5 N·m (≈ 17 N per wheel at
+      r_w = 3 cm); above it the plastic gearbox strips. The drives clamp at it
+      (motor.torque_limit_Nm) and the firmware's limiter never commands more.

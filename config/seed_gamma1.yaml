@@ -5,6 +5,9 @@
 # estimate's half-sample lag counts). This scenario exists to show that:
 # `pvfc-hil run seed_gamma1` ends with the verdict "unstable" (not a crash),
 # and `pvfc-hil check-gains seed_gamma1` flags the PVFC loop.
+#
+# Safety goals: seed_circle's (same robots, lane and task). The sampled PVFC loop is
+# unstable here, not the fault paths: check-safety passes at 1 kHz, check-gains fails.
 extends: seed_circle.yaml
 name: seed_gamma1
 description: >

@@ -24,6 +24,14 @@
 # motor driver keeps its last command for 100 ms, still well inside the
 # supervisor's 300 ms heartbeat timeout; a plant silent for longer still stops
 # the robots (PLANT_TIMEOUT, odometry timeout, motor watchdog).
+#
+# Safety goals: seed_circle's (same robots, lane, speed: the hazard does not change with
+# the control rate). The 100 ms hold budgets above break them: `pvfc-hil check-safety
+# seed_realtime200` fails SG1 (every drive safe only 138 ms after a sensor stream is lost,
+# 173 ms after the force sensor freezes, 159 ms after the commands are lost; FTTI 100 ms) and SG3 (a command held for 100 ms at the
+# torque limit can inject several J). It is the expected failure of CI's check-safety loop:
+# a shared PC's 20–60 ms stalls are tolerated here at the price of safety. A real rig runs
+# seed_circle's budgets on a real-time OS.
 extends: seed_circle.yaml
 name: seed_realtime200
 description: >

@@ -28,3 +28,27 @@ robots:
 controller:
   load_share: null
   torque_share: null
+# Safety goals: the lab robots and lane of seed_circle, a heavier team (plate 4.5 kg +
+# three robots = 7.5 kg) with six braking wheels — the FTTI and the energy follow.
+safety_goals:
+  ftti_ms:
+    limit: 140.0
+    reason: >
+      H1. One robot's drive held at the torque limit (0.5 N·m on both wheels: 33 N) pushes
+      the 7.5 kg team at 4.4 m/s²: in 140 ms the object moves ½at² = 4.4 cm, inside the
+      5 cm excursion goal (SG2).
+  max_excursion_m:
+    limit: 0.05
+    reason: >
+      H1. seed_circle's lane: ±5 cm around the 1 m circle for the plate's centre, so that the
+      three 16 cm wide robots stay on the lab's track; 25 times the nominal tracking error.
+  max_energy_J:
+    limit: 0.7
+    reason: >
+      H2. The SAFE_STOP damping (0.01 N·m·s/rad on 6 wheels: 67 N·s/m) takes the 7.5 kg team
+      from 0.7 J (0.43 m/s) to rest in M·v/67 = 4.9 cm, inside SG2's 5 cm.
+  torque_limit_Nm:
+    limit: 0.5
+    reason: >
+      H3. seed_circle's gear motors: rated peak output torque 0.5 N·m; above it the plastic
+      gearbox strips.
