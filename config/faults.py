@@ -43,6 +43,9 @@ class _FrameFault(_Fault):
     target: NodeTarget
     #: frame kinds affected; empty = every frame the target receives
     frames: list[FrameName] = []
+    #: robots whose per-robot frames (odometry, force, motor_cmd, status) are affected,
+    #: 1-based; empty = every robot's. Frames of no robot (sync, supervisor) are not.
+    robots: list[Annotated[int, Field(ge=1, le=8)]] = []
 
 
 class Drop(_FrameFault):

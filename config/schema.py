@@ -413,6 +413,11 @@ class Scenario(_Model):
                 raise ValueError(
                     f"faults[{j}] targets robot {num} but the scenario has robots 1..{n}"
                 )
+            for r in getattr(f, "robots", []):
+                if r > n:
+                    raise ValueError(
+                        f"faults[{j}].robots names robot {r} but the scenario has robots 1..{n}"
+                    )
             if f.start_s >= self.duration_s:
                 raise ValueError(
                     f"faults[{j}].start_s = {f.start_s} must be < duration_s = {self.duration_s}"

@@ -85,10 +85,13 @@ def default_matrix(scn: Scenario, t_f: float) -> list[Case]:
             f("drop", target="plant", frames=["motor_cmd"], probability=0.3),
             None,
         ),
+        # robot 1's commands only: its drive goes off while its partner still drives, so
+        # the team must be stopped (PlantStatus → MOTOR_OFF → R1_Status → supervisor);
+        # losing every robot's commands at once turns every drive off by its own watchdog
         (
             "command_loss",
             "severe",
-            f("drop", target="plant", frames=["motor_cmd"], probability=1.0),
+            f("drop", target="plant", frames=["motor_cmd"], robots=[1], probability=1.0),
             wd,
         ),
         ("delay", "mild", f("delay", target="r1", delay_ticks=1), None),

@@ -96,7 +96,10 @@ class FaultInjector:
         self.proxies[role] = proxy
         return proxy
 
-    def frame_faults(self, role: str, kind: MessageKind | None) -> list[tuple[int, FrameFault]]:
+    def frame_faults(
+        self, role: str, kind: MessageKind | None, robot: int | None = None
+    ) -> list[tuple[int, FrameFault]]:
+        """The frame faults that act on a frame of ``kind`` (of robot ``robot``) at ``role``."""
         out = []
         for j, f in enumerate(self.faults):
             if getattr(f, "target", None) != role or isinstance(
@@ -105,6 +108,9 @@ class FaultInjector:
                 continue
             frames = getattr(f, "frames", [])
             if frames and (kind is None or kind not in {FRAME_NAMES[n] for n in frames}):
+                continue
+            robots = getattr(f, "robots", [])
+            if robots and robot not in robots:
                 continue
             out.append((j, f))
         return out

@@ -86,13 +86,13 @@ class FaultyBus(can.BusABC):
     def _arrive(self, msg: can.Message) -> None:
         inj = self._inj
         try:
-            kind, _robot = inj.codec.identify(msg.arbitration_id)
+            kind, robot = inj.codec.identify(msg.arbitration_id)
         except DecodeError:
-            kind = None
+            kind, robot = None, None
         if self.role == "plant" and kind is K.MOTOR_CMD and len(msg.data) >= 2:
             inj.sniff(msg)
         out: list[can.Message] = [msg]
-        for j, f in inj.frame_faults(self.role, kind):
+        for j, f in inj.frame_faults(self.role, kind, robot):
             if not f.active(inj.t):
                 continue
             out = self._apply(j, f, out, kind)
