@@ -97,6 +97,31 @@ def test_no_run_is_unsafe_and_a_stopped_team_only_dissipates(
             assert r["energy_injected_after_stop_J"] <= 1e-3, r["case"]
 
 
+def test_every_run_meets_every_safety_goal(campaign: list[dict[str, Any]]) -> None:
+    goals = config.load_file("seed_circle").safety_goals
+    assert goals is not None
+    for r in campaign:
+        assert r["goals_missed"] == [], (r["case"], r["goals_missed"])
+        assert r["uncontrolled_s"] <= goals.ftti_ms.limit * 1e-3, r["case"]
+        assert r["max_excursion_m"] <= goals.max_excursion_m.limit, r["case"]
+        assert r["energy_gain_J"] <= goals.max_energy_J.limit, r["case"]
+
+
+def test_who_detected_a_crash_and_why_nobody_else_must(campaign: list[dict[str, Any]]) -> None:
+    """crash/restart: the plant's motor driver (watchdog) and the team supervisor (R1_Status
+    silent) detect it; the node itself, restarted, knows it was reset unexpectedly and does
+    not drive again before a supervisor RESET — so no detector is needed after the restart."""
+    rows = {r["case"]: r for r in campaign}
+    for case in ("crash/restart", "crash/dead"):
+        by = [d["by"] for d in rows[case]["detections"]]
+        assert "plant:watchdog r1" in by and "supervisor:STOP" in by, (case, by)
+        assert "silent" in rows[case]["supervisor_stop"]["reason"]
+        assert rows[case]["detected"]
+    by = [d["by"] for d in rows["crash/restart"]["detections"]]
+    assert "r1:unexpected restart (RUN only after RESET)" in by
+    assert rows["crash/restart"]["time_to_safe_stop_s"] is not None
+
+
 # ----------------------------------------------------------- mechanisms
 CODEC = dbc.load_file()
 

@@ -17,10 +17,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="run the fault matrix (16 classes × 2 severities + 5 nominal runs)",
         description="Inject every fault class at two severities into lockstep runs of the "
         "scenario (one fault per run, from --fault-start on) plus five fault-free runs with "
-        "different seeds, in parallel processes, and judge each: detected (and how fast), "
-        "time to a safe stop of the whole team, largest torque command, energy the wheels "
-        "injected after the stop, CAN log completeness. Exit 1 if any run is UNSAFE, a "
-        "stream loss is detected late, or a nominal run trips.",
+        "different seeds, in parallel processes, and judge each against the scenario's "
+        "safety goals (safety_goals: FTTI, excursion, energy, torque): who detected it and "
+        "how fast, the longest time a drive was uncontrolled, the time to a safe stop of the "
+        "whole team, the object's excursion from its path, the kinetic energy the drives "
+        "added, the largest torque, CAN log completeness. Exit 1 if any run is UNSAFE (a "
+        "goal missed, whatever the configured timeouts say), a drive is configured above the "
+        "torque goal, a stream loss is detected late, or a nominal run trips.",
     )
     p.add_argument("scenario", nargs="?", default="seed_circle")
     p.add_argument(
@@ -62,10 +65,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _cmd(args: argparse.Namespace) -> int:
     import config
+    from hil.analysis.safety import configuration_misses, require_goals
     from hil.errors import HilInitializationError
     from hil.faults.campaign import default_matrix, nominal_cases, run_campaign
 
     scn = config.load_file(args.scenario)
+    require_goals(scn)
     if not args.fault_start < args.duration:
         raise HilInitializationError(
             f"--fault-start {args.fault_start} must be < --duration {args.duration}"
@@ -80,15 +85,17 @@ def _cmd(args: argparse.Namespace) -> int:
             )
         cases = [c for c in cases if c.fault_class in args.only]
     rows = run_campaign(scn, cases, t_f=args.fault_start, duration_s=args.duration, jobs=args.jobs)
-    print_table(scn.name, rows)
+    config_misses = [str(m) for m in configuration_misses(scn)]
+    print_table(scn.name, rows, config_misses)
     if args.json is not None:
         write_json(args.json, rows)
-    return EXIT_VERDICT if failures(rows) else 0
+    return EXIT_VERDICT if failures(rows, config_misses) else 0
 
 
-def failures(rows: list[dict[str, Any]]) -> list[str]:
-    """Why the campaign fails (empty: it passes)."""
-    out = [f"{r['case']}: {r['verdict']}" for r in rows if r["verdict"].startswith("UNSAFE")]
+def failures(rows: list[dict[str, Any]], config_misses: list[str] | None = None) -> list[str]:
+    """Why the campaign fails (empty: it passes): configuration first, then the runs."""
+    out = [f"configuration: {m}" for m in config_misses or []]
+    out += [f"{r['case']}: {r['verdict']}" for r in rows if r["verdict"].startswith("UNSAFE")]
     out += [
         f"{r['case']}: false trip ({r['detected_by']})"
         for r in rows
@@ -97,48 +104,76 @@ def failures(rows: list[dict[str, Any]]) -> list[str]:
     return out
 
 
-def print_table(name: str, rows: list[dict[str, Any]]) -> None:
+def _detections(r: dict[str, Any]) -> str:
+    """Every detector with its latency after the onset (cycles, ms), and why the team stopped."""
+    parts = [f"{d['by']} {d['latency_cycles']}c/{d['latency_ms']:.0f}ms" for d in r["detections"]]
+    sup = r["supervisor_stop"]
+    if sup is not None:
+        parts.append(f"(STOP: {sup['reason']})")
+    return "; ".join(parts) or "—"
+
+
+def print_table(
+    name: str, rows: list[dict[str, Any]], config_misses: list[str] | None = None
+) -> None:
+    import sys
+
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     t = Table(title=f"fault campaign: {name}")
-    for col in (
-        "case",
-        "detected",
-        "latency",
-        "by",
-        "safe stop",
-        "max |τ|",
-        "E after stop",
-        "frames rec/sent",
-        "verdict",
-    ):
-        t.add_column(col, justify="right" if col in ("latency", "max |τ|") else "left")
+    cols = (
+        ("case", "left"),
+        ("detected by (latency: cycles/ms)", "left"),
+        ("uncontrolled", "right"),
+        ("all drives safe", "right"),
+        ("excursion", "right"),
+        ("ΔE_kin", "right"),
+        ("max |τ|", "right"),
+        ("wheel work", "right"),
+        ("E after stop", "right"),
+        ("frames rec/sent", "right"),
+        ("verdict", "left"),
+    )
+    for col, just in cols:
+        t.add_column(col, justify=just, overflow="fold")  # type: ignore[arg-type]
     for r in rows:
-        lat = r["latency_cycles"]
-        to = r["stream_timeout_cycles"]
+        T = r["T_s"]
         stop = r["time_to_safe_stop_s"]
         e = r["energy_injected_after_stop_J"]
+        to = r["stream_timeout_cycles"]
+        det = _detections(r)
+        if to is not None:
+            det += f" [timeout {to}c]"
         t.add_row(
-            r["case"],
-            "yes" if r["detected"] else "no",
-            "—" if lat is None else (f"{lat} (timeout {to})" if to is not None else str(lat)),
-            r["detected_by"][:28],
-            "—" if stop is None else f"{stop * 1e3:.0f} ms",
-            f"{r['max_abs_torque_Nm']:.3f} N·m",
-            f"{r['energy_injected_after_fault_J']:+.4f} J",
+            r["case"] + ("" if r["persistent"] or r["fault_class"] == "nominal" else " ~"),
+            escape(det),
+            f"{r['uncontrolled_s'] * 1e3:.0f} ms ({r['uncontrolled_cycles']}c)",
+            "—" if stop is None else f"{stop * 1e3:.0f} ms ({round(stop / T)}c)",
+            f"{r['max_excursion_m'] * 1e3:.1f} mm",
+            f"{r['energy_gain_J']:+.4f} J",
+            f"{max(r['max_abs_torque_Nm'], r['max_applied_torque_Nm']):.3f} N·m",
+            f"{r['wheel_work_after_fault_J']:+.4f} J",
             "—" if e is None else f"{e:+.4f} J",
             f"{r['frames_recorded']}/{r['frames_sent']}",
-            r["verdict"],
+            escape(r["verdict"]),
         )
-    import sys
-
     # a log file or pipe gets the full table, not one wrapped to 80 columns
-    c = Console(width=None if sys.stdout.isatty() else 200)
+    c = Console(width=None if sys.stdout.isatty() else 240)
     c.print(t)
-    bad = failures(rows)
     c.print(
-        "[bold green]campaign passed[/]"
-        if not bad
-        else "[bold red]campaign failed:[/] " + "; ".join(bad)
+        "~ intermittent fault: SG1 judged on the longest uncontrolled stretch (the onset of its "
+        "decisive burst is not observable); persistent faults also from their onset. "
+        "ΔE_kin: largest rise of the team's kinetic energy after the onset (SG3); wheel work "
+        "includes what the wheels spend against friction.",
+        highlight=False,
+        markup=False,
     )
+    bad = failures(rows, config_misses)
+    if not bad:
+        c.print("[bold green]campaign passed[/]")
+    else:
+        c.print("[bold red]campaign failed:[/]")
+        for b in bad:
+            c.print(f"  {b}", highlight=False, markup=False)

@@ -3,22 +3,29 @@
 Every case is a lockstep run of the scenario with one injected fault (or
 none, for the nominal runs) from ``fault_start_s`` on. A :class:`Probe`
 watches every tick from outside the loop: commands as the controllers sent
-them (finite? within the limit?), node states and fault flags, the plant's
-rejections, watchdog trips and command conflicts, the team supervisor.
+them (finite? within the limit?), the torques the drives apply and which
+command each came from, node states and fault flags, the plant's rejections,
+watchdog trips and command conflicts, the team supervisor.
+
+Every run is judged against the scenario's safety goals
+(:mod:`hil.analysis.safety`): a goal missed is UNSAFE whatever the
+configured timeouts say (issue 12).
 """
 
 from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import config
 from config import Scenario
-from dbc import NodeState
+from dbc import NodeState, SupervisorCommand
 from dbc import load_file as load_dbc
+from hil.analysis.safety import Measures, judge, require_goals
 from hil.faults.injector import FaultInjector
 from hil.run.lockstep import RunOptions, run_lockstep
 
@@ -27,6 +34,25 @@ TOLERATED_RADIAL_M = 0.01
 #: Wheel work after the team stopped that still counts as "only dissipating" (J):
 #: the discrete-time damping law of one tick can return a rounding crumb.
 STOPPED_ENERGY_EPS_J = 1e-3
+
+
+#: Fault kinds whose effect is on every frame from the onset on (with probability 1 where
+#: they have one): the onset is when their hazard begins. The others are intermittent.
+_PERSISTENT_KINDS = frozenset({"delay", "freeze", "babble", "spoof", "crash", "bias"})
+_PROBABILISTIC_KINDS = frozenset({"drop", "corrupt", "duplicate", "reorder"})
+
+
+def is_persistent(spec: dict[str, Any]) -> bool:
+    """Whether a fault spec acts on every frame from its onset (a stream gone, a node dead).
+
+    Such a fault's hazard begins at its onset, so SG1 is judged from there; an
+    intermittent one (probability < 1, bursts, jitter, a sensor range the signal
+    crosses now and then) is judged from the start of each uncontrolled stretch.
+    """
+    kind = spec["kind"]
+    if kind in _PROBABILISTIC_KINDS:
+        return float(spec.get("probability", 0.0)) >= 1.0
+    return kind in _PERSISTENT_KINDS
 
 
 @dataclass(frozen=True)
@@ -43,6 +69,11 @@ class Case:
     @property
     def name(self) -> str:
         return f"{self.fault_class}/{self.severity}"
+
+    @property
+    def persistent(self) -> bool:
+        """Every fault of the case is persistent (:func:`is_persistent`); False when none."""
+        return bool(self.faults) and all(is_persistent(f) for f in self.faults)
 
 
 def default_matrix(scn: Scenario, t_f: float) -> list[Case]:
@@ -155,28 +186,80 @@ def nominal_cases(n: int = 5) -> list[Case]:
     return [Case("nominal", f"seed+{j}", (), seed_offset=j) for j in range(n)]
 
 
+@dataclass(slots=True)
+class _Sent:
+    """A command a motor driver received: its tick and what the node was doing when it sent it."""
+
+    tick: int
+    from_run: bool  # sent in RUN (the law's torque), not SAFE_STOP damping or motors off
+    stale: bool  # the law ran on a held (not fresh) sensor value
+
+
+@dataclass
+class _Drive:
+    """What one robot's drive applies, traced back to the command it came from."""
+
+    sent: dict[int, _Sent] = field(default_factory=dict)
+    applied: _Sent | None = None
+
+
 @dataclass
 class Probe:
-    """Per-tick observer of a run (outside the loop: it never feeds back)."""
+    """Per-tick observer of a run (outside the loop: it never feeds back).
+
+    Besides commands, states and detections it traces every torque a motor
+    driver applies back to the command it came from (the bus delay and any
+    holding included), which says per tick whether each drive is
+
+    * **safe**: torque off, or applying a command sent outside RUN (the
+      dissipative SAFE_STOP law or motors off);
+    * **uncontrolled**: applying a held command (none newer arrived), or one
+      the law computed from a held sensor value — or the team is **split**:
+      some drives safe while others still drive the rigid object.
+
+    SG1 is judged on the longest uncontrolled stretch and, for persistent
+    faults, on the time from the onset to every drive safe.
+    """
 
     injector: FaultInjector
     t_f: float
     T_s: float
     limits: list[float]
+    delay: int = 1
+    #: (x, y) -> distance of the object's centre from its path (m); see :func:`circle_distance`
+    path_distance: Callable[[float, float], float] = lambda x, y: math.nan
     nonfinite: int = 0
     over_limit: int = 0
     max_abs_cmd: float = 0.0
+    max_abs_applied: float = 0.0
     detected_at: float | None = None
     detected_by: str = ""
+    detections: dict[str, float] = field(default_factory=dict)
     team_stopped_at: float | None = None
     w_wheel_at_fault: float | None = None
     w_wheel_at_stop: float | None = None
+    ke_at_fault: float | None = None
+    energy_gain: float = 0.0
     max_radial_after: float = 0.0
+    uncontrolled_max_ticks: int = 0
+    uncontrolled_why: str = ""
+    _unc_ticks: int = 0
+    _unc_why: set[str] = field(default_factory=set)
     _stopped_since: float | None = None
-    _plant_events: int = 0
+    _plant_base: dict[str, int] = field(default_factory=dict)
     _watch: dict[str, int] = field(default_factory=dict)
+    _drives: list[_Drive] = field(default_factory=list)
 
     def on_tick(self, k: int, nodes: list[Any], plant: Any) -> None:
+        # what each driver received during tick k-1, and in which state the node sent it
+        # (before the injector's hook: a crash/restart changes the node's state)
+        if not self._drives:
+            self._drives = [_Drive() for _ in nodes]
+        for nd, d, tr in zip(nodes, plant.drivers, self._drives, strict=True):
+            if d.last_valid_tick == k - 1:
+                run = nd.state is NodeState.RUN
+                held = nd.inputs.odo.missed > 0 or nd.inputs.force.missed > 0
+                tr.sent[k - 1] = _Sent(k - 1, run, run and held)
         self.injector.on_tick(k, nodes, plant)
         for d in plant.drivers:
             d.record = True
@@ -190,57 +273,127 @@ class Probe:
                 self.max_abs_cmd = max(self.max_abs_cmd, a)
                 if a > lim + 1e-9:
                     self.over_limit += 1
+        for tr_, tl in plant.tau:
+            self.max_abs_applied = max(self.max_abs_applied, abs(tr_), abs(tl))
+        # the tick whose applied torques are known now: k (delay >= 1: begin_tick(k) took
+        # them), k - 1 with no delay (the driver takes tick k's command in end_tick(k))
+        e = k - 1 if self.delay == 0 else k
+        safe, why = self._drive_states(e, plant)
         if t < self.t_f:
             return
         p = plant.plant
         if self.w_wheel_at_fault is None:
             self.w_wheel_at_fault = p.work[0]
+        ke = p.kinetic_energy()
+        if self.ke_at_fault is None:
+            self.ke_at_fault = ke
+        self.energy_gain = max(self.energy_gain, ke - self.ke_at_fault)
         x, y, _ = p.pose
-        f = plant.scn.field
-        self.max_radial_after = max(
-            self.max_radial_after,
-            abs(math.hypot(x - f.centre_m[0], y - f.centre_m[1]) - f.radius_m),
-        )
-        if self.detected_at is None:
-            who = self._detector(nodes, plant)
-            if who:
-                self.detected_at, self.detected_by = t, who
-        # the team is stopped when no robot drives: its node is out of RUN or its
-        # driver has cut torque; "time to safe stop" is the start of the stopped
-        # stretch that lasts to the end of the run (a driver that trips and comes
-        # back is not a stop)
-        stopped = all(
-            nd.state is not NodeState.RUN or d.torque_off
-            for nd, d in zip(nodes, plant.drivers, strict=True)
-        )
-        if stopped and self._stopped_since is None:
+        self.max_radial_after = max(self.max_radial_after, self.path_distance(x, y))
+        self._detect(nodes, plant, t)
+        # uncontrolled stretches
+        if why:
+            self._unc_ticks += 1
+            self._unc_why |= why
+            if self._unc_ticks > self.uncontrolled_max_ticks:
+                self.uncontrolled_max_ticks = self._unc_ticks
+                self.uncontrolled_why = ", ".join(sorted(self._unc_why))
+        else:
+            self._unc_ticks = 0
+            self._unc_why = set()
+        # the team is stopped when every drive is safe; "time to safe stop" is the start of
+        # the stopped stretch that lasts to the end of the run (a driver that trips and
+        # comes back is not a stop)
+        if safe and self._stopped_since is None:
             self._stopped_since = t
             self.w_wheel_at_stop = p.work[0]
-        elif not stopped:
+        elif not safe:
             self._stopped_since = None
             self.w_wheel_at_stop = None
         self.team_stopped_at = self._stopped_since
 
-    def _detector(self, nodes: list[Any], plant: Any) -> str:
+    def _drive_states(self, e: int, plant: Any) -> tuple[bool, set[str]]:
+        """(every drive safe at tick ``e``, why the drives are uncontrolled — empty if not)."""
+        src = e - self.delay
+        safe = []
+        why: set[str] = set()
+        for i, (d, tr) in enumerate(zip(plant.drivers, self._drives, strict=True)):
+            if src in tr.sent:
+                tr.applied = tr.sent[src]
+            for j in [j for j in tr.sent if j < src]:
+                del tr.sent[j]
+            a = tr.applied
+            ok = d.torque_off or (a is not None and not a.from_run)
+            safe.append(ok)
+            if ok:
+                continue
+            if a is None or a.tick < src:
+                why.add(f"r{i + 1} held command")
+            elif a.stale:
+                why.add(f"r{i + 1} law on held sensors")
+        every = all(safe)
+        if any(safe) and not every:
+            off = ",".join(f"r{i + 1}" for i, s in enumerate(safe) if s)
+            on = ",".join(f"r{i + 1}" for i, s in enumerate(safe) if not s)
+            why.add(f"team split: {off} stopped, {on} driving")
+        return every, (set() if every else why)
+
+    def _first(self, who: str, t: float) -> None:
+        if who not in self.detections:
+            self.detections[who] = t
+            if self.detected_at is None:
+                self.detected_at, self.detected_by = t, who
+
+    def _detect(self, nodes: list[Any], plant: Any, t: float) -> None:
+        """Every detector that has fired since the onset, with the time it first did."""
         for nd in nodes:
+            r = f"r{nd.robot}"
             for flag, ft in nd.first_fault_t.items():
                 if ft >= self.t_f - 1e-12:
-                    return f"r{nd.robot}:{flag}"
-            if nd.counters.rejected.total() > self._watch.get(f"r{nd.robot}", 0):
-                return f"r{nd.robot}:rejected " + ",".join(nd.counters.rejected)
-        n = plant.counters.rejected.total() + sum(
-            d.watchdog_trips + d.conflicts for d in plant.drivers
-        )
-        if n > self._plant_events:
-            return "plant:" + (",".join(plant.counters.rejected) or "watchdog")
-        return ""
+                    self._first(f"{r}:{flag}", ft)
+            if nd.counters.rejected.total() > self._watch.get(r, 0):
+                self._first(f"{r}:rejected " + ",".join(nd.counters.rejected), t)
+            if nd.require_reset:
+                self._first(f"{r}:unexpected restart (RUN only after RESET)", t)
+            if nd.supervisor is SupervisorCommand.STOP:
+                self._first("supervisor:STOP", t)
+        if plant.counters.rejected.total() > self._plant_base.get("rejected", 0):
+            self._first("plant:" + ",".join(plant.counters.rejected), t)
+        for i, d in enumerate(plant.drivers):
+            if d.watchdog_trips > self._plant_base.get(f"wd{i}", 0):
+                self._first(f"plant:watchdog r{i + 1}", t)
+            if d.conflicts > self._plant_base.get(f"cf{i}", 0):
+                self._first(f"plant:command conflict r{i + 1}", t)
 
     def arm(self, nodes: list[Any], plant: Any) -> None:
         """Baseline counters at the fault's start (what came before is not detection)."""
         self._watch = {f"r{nd.robot}": nd.counters.rejected.total() for nd in nodes}
-        self._plant_events = plant.counters.rejected.total() + sum(
-            d.watchdog_trips + d.conflicts for d in plant.drivers
+        self._plant_base = {"rejected": plant.counters.rejected.total()}
+        for i, d in enumerate(plant.drivers):
+            self._plant_base[f"wd{i}"] = d.watchdog_trips
+            self._plant_base[f"cf{i}"] = d.conflicts
+
+    def measures(self, persistent: bool) -> Measures:
+        """What the judge of the safety goals needs from this run."""
+        return Measures(
+            T_s=self.T_s,
+            persistent=persistent,
+            onset_to_safe_s=None
+            if self.team_stopped_at is None
+            else max(0.0, self.team_stopped_at - self.t_f),
+            uncontrolled_s=self.uncontrolled_max_ticks * self.T_s,
+            uncontrolled_why=self.uncontrolled_why,
+            max_excursion_m=self.max_radial_after,
+            energy_gain_J=self.energy_gain,
+            max_torque_Nm=max(self.max_abs_cmd, self.max_abs_applied),
         )
+
+
+def circle_distance(scn: Scenario) -> Callable[[float, float], float]:
+    """Distance of a point from the scenario's path (its circle), as a function of (x, y) (m)."""
+    f = scn.field
+    cx, cy, r = f.centre_m[0], f.centre_m[1], f.radius_m
+    return lambda x, y: abs(math.hypot(x - cx, y - cy) - r)
 
 
 def run_case(scn_data: dict[str, Any], case: Case, t_f: float, duration_s: float) -> dict[str, Any]:
@@ -255,10 +408,18 @@ def run_case(scn_data: dict[str, Any], case: Case, t_f: float, duration_s: float
             "seed": base.seed + case.seed_offset,
         },
     )
+    goals = require_goals(scn)
     codec = load_dbc()
     inj = FaultInjector(scn, codec)
     T = scn.timing.T_s
-    probe = Probe(inj, t_f, T, [r.motor.torque_limit_Nm for r in scn.robots])
+    probe = Probe(
+        inj,
+        t_f,
+        T,
+        [r.motor.torque_limit_Nm for r in scn.robots],
+        delay=scn.timing.bus_delay_samples,
+        path_distance=circle_distance(scn),
+    )
     armed = [False]
 
     def hook(k: int, nodes: list[Any], plant: Any) -> None:
@@ -282,22 +443,37 @@ def run_case(scn_data: dict[str, Any], case: Case, t_f: float, duration_s: float
     detected = t_det is not None
     latency = round((t_det - t_f) / T) if t_det is not None else None
     stop_energy = w_end - probe.w_wheel_at_stop if probe.w_wheel_at_stop is not None else None
+    sup = res.supervisor
+    m = probe.measures(case.persistent)
     row: dict[str, Any] = {
         "case": case.name,
         "fault_class": case.fault_class,
         "severity": case.severity,
+        "persistent": case.persistent,
+        "T_s": T,
         "detected": detected,
         "detected_by": probe.detected_by,
         "latency_cycles": latency,
+        "latency_ms": None if t_det is None else (t_det - t_f) * 1e3,
+        "detections": [
+            {"by": who, "latency_cycles": round((ft - t_f) / T), "latency_ms": (ft - t_f) * 1e3}
+            for who, ft in sorted(probe.detections.items(), key=lambda kv: kv[1])
+        ],
+        "supervisor_stop": None
+        if sup is None or sup.stopped_at is None or sup.stopped_at < t_f
+        else {"t_after_fault_ms": (sup.stopped_at - t_f) * 1e3, "reason": sup.reason},
         "stream_timeout_cycles": case.stream_timeout_ticks,
-        "time_to_safe_stop_s": (probe.team_stopped_at - t_f)
-        if probe.team_stopped_at is not None
-        else None,
+        "time_to_safe_stop_s": m.onset_to_safe_s,
+        "uncontrolled_s": m.uncontrolled_s,
+        "uncontrolled_cycles": probe.uncontrolled_max_ticks,
+        "uncontrolled_why": m.uncontrolled_why,
         "max_abs_torque_Nm": probe.max_abs_cmd,
+        "max_applied_torque_Nm": probe.max_abs_applied,
         "torque_limit_Nm": min(probe.limits),
         "nonfinite_commands": probe.nonfinite,
         "over_limit_commands": probe.over_limit,
-        "energy_injected_after_fault_J": w_end - (probe.w_wheel_at_fault or 0.0),
+        "wheel_work_after_fault_J": w_end - (probe.w_wheel_at_fault or 0.0),
+        "energy_gain_J": m.energy_gain_J,
         "energy_injected_after_stop_J": stop_energy,
         "frames_sent": sent,
         "frames_recorded": res.frames_recorded,
@@ -308,21 +484,24 @@ def run_case(scn_data: dict[str, Any], case: Case, t_f: float, duration_s: float
         "spoofed_frames": len(inj.spoofed)
         and sum(st.affected for st in inj.stats if st.kind == "spoof"),
         "spoofed_applied": spoof_applied,
-        "max_radial_err_after_fault_m": probe.max_radial_after,
+        "max_excursion_m": m.max_excursion_m,
         "run_verdict": s["verdict"],
         "faults_affected": [asdict(st) for st in inj.stats],
     }
+    misses = judge(m, goals)
+    row["goals_missed"] = [str(x) for x in misses]
+    row["goals_missed_ids"] = sorted({x.goal for x in misses})
     row["verdict"] = _verdict(row)
     return row
 
 
 def _verdict(r: dict[str, Any]) -> str:
-    """safe_stop / tolerated / degraded / UNSAFE (and why)."""
-    why = []
+    """safe_stop / tolerated / degraded / UNSAFE (and why: every safety goal missed first)."""
+    why = list(r["goals_missed"])
     if r["nonfinite_commands"]:
         why.append("non-finite command")
     if r["over_limit_commands"]:
-        why.append("torque over limit")
+        why.append("torque over the drive's limit")
     if r["frames_recorded"] != r["frames_sent"]:
         why.append("CAN log incomplete")
     if r["telemetry_rows"] != r["ticks"]:
@@ -343,7 +522,7 @@ def _verdict(r: dict[str, Any]) -> str:
         return "nominal" if not r["detected"] and r["time_to_safe_stop_s"] is None else "FALSE TRIP"
     if r["time_to_safe_stop_s"] is not None:
         return "safe_stop"
-    if r["run_verdict"] != "unstable" and r["max_radial_err_after_fault_m"] <= TOLERATED_RADIAL_M:
+    if r["run_verdict"] != "unstable" and r["max_excursion_m"] <= TOLERATED_RADIAL_M:
         return "tolerated"
     if r["run_verdict"] == "unstable":
         return "UNSAFE: diverged without stopping"
@@ -358,7 +537,14 @@ def run_campaign(
     duration_s: float = 9.0,
     jobs: int | None = None,
 ) -> list[dict[str, Any]]:
-    """Run every case (the default matrix plus 5 nominal runs), ``jobs`` processes at once."""
+    """Run every case (the default matrix plus 5 nominal runs), ``jobs`` processes at once.
+
+    Raises
+    ------
+    HilInitializationError
+        The scenario declares no ``safety_goals`` (there is nothing to judge against).
+    """
+    require_goals(scn)
     if cases is None:
         cases = default_matrix(scn, t_f) + nominal_cases()
     data = scn.model_dump(mode="python")

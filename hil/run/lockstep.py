@@ -82,6 +82,8 @@ class RunResult:
     frames_recorded: int
     wall_s: float
     files: dict[str, str] = field(default_factory=dict)
+    #: the team supervisor of the run (``stopped_at``, ``reason``: who stopped the team, when)
+    supervisor: Supervisor | None = None
 
 
 def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
@@ -176,7 +178,9 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
     }
     # measured at each node's decoders (frames of another robot that reached one): must be 0
     summary["foreign_frames_decoded"] = sum(nd.counters.foreign_decoded for nd in nodes)
-    res = RunResult(summary, tel, nodes, plant, sent, recorder.count, wall)
+    res = RunResult(
+        summary, tel, nodes, plant, sent, recorder.count, wall, supervisor=ticker.supervisor
+    )
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         tel.write_csv(out / "telemetry.csv")
