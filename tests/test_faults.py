@@ -107,6 +107,42 @@ def test_every_run_meets_every_safety_goal(campaign: list[dict[str, Any]]) -> No
         assert r["energy_gain_J"] <= goals.max_energy_J.limit, r["case"]
 
 
+#: which static fault path of robot 1 each persistent, stopping case exercises
+#: (babble is not here: under a flood the response-time analysis the bound uses does not hold)
+CASE_PATH = {
+    "stream_loss/force": "sensor_loss",
+    "stream_loss/odometry": "sensor_loss",
+    "freeze/force": "sensor_loss",
+    "freeze/odometry": "sensor_loss",
+    "freeze_live/odometry": "sensor_loss",
+    "freeze_live/force": "stuck_force",
+    "command_loss/severe": "command_loss",
+    "crash/restart": "node_silent",
+    "crash/dead": "node_silent",
+    "spoof/naive": "command_conflict",
+    "spoof/smart": "command_conflict",
+}
+
+
+def test_no_run_beats_check_safetys_bound_of_its_path(campaign: list[dict[str, Any]]) -> None:
+    """The static worst case (check-safety) against the simulation: every persistent fault's
+    time to every drive safe is within its path's bound, and at least the path's detection
+    budget (the hold or the watchdog): the bound's mechanism is the one that acted."""
+    from hil.design.safetycheck import check_scenario
+
+    rep = check_scenario(config.load_file("seed_circle"), CODEC)
+    bound = {p.name: p for p in rep.paths if p.robot == 1}
+    rows = {r["case"]: r for r in campaign}
+    for case, path in CASE_PATH.items():
+        r = rows[case]
+        assert r["persistent"], case
+        t = r["time_to_safe_stop_s"]
+        p = bound[path]
+        assert t is not None and t <= p.seconds, (case, t, p.seconds)
+        detect = max(p.branches[0].terms, key=lambda term: term.seconds)
+        assert t >= detect.seconds - r["T_s"] - 1e-9, (case, t, detect)
+
+
 def test_who_detected_a_crash_and_why_nobody_else_must(campaign: list[dict[str, Any]]) -> None:
     """crash/restart: the plant's motor driver (watchdog) and the team supervisor (R1_Status
     silent) detect it; the node itself, restarted, knows it was reset unexpectedly and does
@@ -120,6 +156,27 @@ def test_who_detected_a_crash_and_why_nobody_else_must(campaign: list[dict[str, 
     by = [d["by"] for d in rows["crash/restart"]["detections"]]
     assert "r1:unexpected restart (RUN only after RESET)" in by
     assert rows["crash/restart"]["time_to_safe_stop_s"] is not None
+
+
+def test_held_commands_add_no_kinetic_energy_beyond_the_holding_bound(
+    campaign: list[dict[str, Any]],
+) -> None:
+    """command_loss: what the held commands added to the team's kinetic energy stays within
+    check-safety's holding worst case; the wheel work of a run that keeps going (+0.15 J over
+    the 3 s after the onset) is the nominal runs' friction work, not injected motion."""
+    from hil.design.safetycheck import check_scenario
+
+    rep = check_scenario(config.load_file("seed_circle"), CODEC)
+    hold = next(p for p in rep.paths if p.name == "command_loss" and p.robot == 1)
+    rows = {r["case"]: r for r in campaign}
+    for case in ("command_loss/mild", "command_loss/severe"):
+        assert rows[case]["energy_gain_J"] <= hold.energy_J, case
+    nominal = [r["wheel_work_after_fault_J"] for r in campaign if r["fault_class"] == "nominal"]
+    tolerated = [r for r in campaign if r["verdict"] == "tolerated"]
+    assert tolerated
+    for r in tolerated:
+        assert r["wheel_work_after_fault_J"] == pytest.approx(nominal[0], rel=0.02), r["case"]
+        assert r["energy_gain_J"] < 0.1 * r["wheel_work_after_fault_J"], r["case"]
 
 
 # ----------------------------------------------------------- mechanisms

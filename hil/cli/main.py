@@ -23,6 +23,7 @@ from hil.errors import HilError
 COMMAND_MODULES = (
     "hil.cli.run",
     "hil.cli.gains",
+    "hil.cli.safety",
     "hil.cli.busload",
     "hil.cli.daemons",
     "hil.cli.campaign",
