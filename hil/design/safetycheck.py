@@ -264,7 +264,7 @@ class SafetyReport:
                     "worst_case_ms": ms(p.seconds),
                     "worst_case_cycles": p.seconds / self.T_s if math.isfinite(p.seconds) else None,
                     "ftti_ms": self.ftti_s * 1e3,
-                    "margin_ms": ms(self.ftti_s - p.seconds),
+                    "margin_ms": ms(self.ftti_s - p.seconds) if p.judged else None,
                     "set_by": p.setter.parameter,
                     "set_by_term": p.setter.label,
                     "hold_ms": p.hold_s * 1e3,
