@@ -482,3 +482,13 @@ def test_a_supervisor_that_never_stops_fails_the_campaign(monkeypatch: pytest.Mo
     assert r["verdict"].startswith("UNSAFE: SG1 FTTI 100 ms missed: drives uncontrolled")
     assert "team split: r1 stopped, r2 driving" in r["uncontrolled_why"]
     assert r["uncontrolled_s"] > 0.4
+
+
+def test_a_diverged_plant_misses_its_goals_instead_of_vanishing() -> None:
+    """The probe's running maxima keep a NaN once seen (``max(x, nan)`` would drop it)."""
+    from hil.faults.campaign import _sticky_max
+
+    assert math.isnan(_sticky_max(0.01, math.nan))
+    assert math.isnan(_sticky_max(math.nan, 0.02))
+    assert _sticky_max(0.01, 0.02) == 0.02
+    assert [m.goal for m in judge(_measures(max_excursion_m=math.nan), GOALS)] == ["SG2"]

@@ -225,9 +225,9 @@ class Probe:
     t_f: float
     T_s: float
     limits: list[float]
-    delay: int = 1
     #: (x, y) -> distance of the object's centre from its path (m); see :func:`circle_distance`
-    path_distance: Callable[[float, float], float] = lambda x, y: math.nan
+    path_distance: Callable[[float, float], float]
+    delay: int = 1
     nonfinite: int = 0
     over_limit: int = 0
     max_abs_cmd: float = 0.0
@@ -287,9 +287,9 @@ class Probe:
         ke = p.kinetic_energy()
         if self.ke_at_fault is None:
             self.ke_at_fault = ke
-        self.energy_gain = max(self.energy_gain, ke - self.ke_at_fault)
+        self.energy_gain = _sticky_max(self.energy_gain, ke - self.ke_at_fault)
         x, y, _ = p.pose
-        self.max_radial_after = max(self.max_radial_after, self.path_distance(x, y))
+        self.max_radial_after = _sticky_max(self.max_radial_after, self.path_distance(x, y))
         self._detect(nodes, plant, t)
         # uncontrolled stretches
         if why:
@@ -389,6 +389,13 @@ class Probe:
         )
 
 
+def _sticky_max(current: float, value: float) -> float:
+    """``max`` that keeps a NaN once seen (a diverged plant must miss its goal, not vanish)."""
+    if math.isnan(current) or math.isnan(value):
+        return math.nan
+    return max(current, value)
+
+
 def circle_distance(scn: Scenario) -> Callable[[float, float], float]:
     """Distance of a point from the scenario's path (its circle), as a function of (x, y) (m)."""
     f = scn.field
@@ -417,8 +424,8 @@ def run_case(scn_data: dict[str, Any], case: Case, t_f: float, duration_s: float
         t_f,
         T,
         [r.motor.torque_limit_Nm for r in scn.robots],
+        circle_distance(scn),
         delay=scn.timing.bus_delay_samples,
-        path_distance=circle_distance(scn),
     )
     armed = [False]
 
