@@ -77,7 +77,7 @@ from firmware_model.faults import FaultFlag
 from firmware_model.node import ControllerNode
 from firmware_model.transition import Events, transition
 from hil.analysis.safety import GOALS, configuration_misses, goal_limit, require_goals
-from hil.design.busload import DEFAULT_BITRATE, busload
+from hil.design.busload import DEFAULT_BITRATE, bus_loads
 from hil.emulator.node import PlantNode
 from hil.emulator.supervisor import Supervisor
 
@@ -758,8 +758,13 @@ def check_scenario(scn: Scenario, codec: Codec, *, bitrate: int = DEFAULT_BITRAT
         ``bitrate`` outside classical CAN (from :func:`hil.design.busload.busload`).
     """
     goals = require_goals(scn)
-    load = busload(scn, codec, bitrate=bitrate)
-    R = {r.frame.name: (math.inf if r.R_s is None else float(r.R_s)) for r in load.results}
+    # worst-case response time of every frame; a global frame (Sync, Supervisor,
+    # PlantStatus) rides on every bus: its slowest bus counts (conservative)
+    R: dict[str, float] = {}
+    for load in bus_loads(scn, codec, bitrate=bitrate):
+        for r in load.results:
+            v = math.inf if r.R_s is None else float(r.R_s)
+            R[r.frame.name] = max(R.get(r.frame.name, 0.0), v)
     plant = PlantNode(scn, codec)
     nodes = [ControllerNode(scn, i + 1, codec) for i in range(scn.n_robots)]
     stops = {
