@@ -43,6 +43,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -50,7 +51,7 @@ import can
 import numpy as np
 
 from config import Scenario
-from dbc import Codec, MessageKind
+from dbc import Codec, MessageKind, SupervisorCommand
 from dbc import load_file as load_dbc
 from firmware_model.bus import BusPort
 from firmware_model.daemon_base import DaemonBase, DaemonOptions
@@ -61,6 +62,7 @@ from firmware_model.telemetry import NodeRow, node_row
 from hil.daemons.heartbeats import HeartbeatWatch
 from hil.daemons.lockstep_wait import LockstepWait
 from hil.daemons.merge import run_fields
+from hil.emulator.node import PlantNode
 from hil.errors import HilInitializationError
 from hil.run.lockstep import PlantTicker
 from hil.run.recorder import Recorder
@@ -86,6 +88,15 @@ class PlantOptions(DaemonOptions):
     stop_on_unstable : bool
         End the run when the online instability monitor trips (its energy
         check uses the bus-derived Σk_i).
+    on_tick : callable, optional
+        ``on_tick(k, plant_node)`` after tick ``k``'s frames are sent (as
+        ``RunOptions.on_tick`` of the in-process run: device faults, probes).
+    supervisor_script : sequence of (float, SupervisorCommand)
+        Scripted operator commands of the team supervisor.
+    foreign_controllers : bool
+        The controllers are not this project's firmware: until a robot's first
+        ``R{i}_Status`` its energy counts as 0 J and its state as unknown (NaN),
+        instead of a fresh firmware node's values.
     """
 
     error = HilInitializationError
@@ -94,6 +105,9 @@ class PlantOptions(DaemonOptions):
     reply_timeout_s: float = 0.5
     startup_timeout_s: float = 10.0
     stop_on_unstable: bool = True
+    on_tick: Callable[[int, PlantNode], None] | None = None
+    supervisor_script: Sequence[tuple[float, SupervisorCommand]] = ()
+    foreign_controllers: bool = False
 
     def check(self) -> None:
         super().check()
@@ -134,7 +148,7 @@ class PlantDaemon(DaemonBase):
         self.codec = codec = codec or load_dbc()
         self.scn = scn
         self.bus = bus
-        self.ticker = PlantTicker(scn, codec)
+        self.ticker = PlantTicker(scn, codec, supervisor_script=self.opts.supervisor_script)
         self.plant = self.ticker.plant
         self.n = n = scn.n_robots
         self.T_s = scn.timing.T_s
@@ -154,6 +168,8 @@ class PlantDaemon(DaemonBase):
             )
             for i in range(n)
         ]  # fmt: skip
+        if self.opts.foreign_controllers:
+            self.bus_rows = [r._replace(qF_dot=NAN, k_J=0.0, state=NAN) for r in self.bus_rows]
         self.events: list[dict[str, Any]] = []
         # a robot's motors go off when its heartbeat is gone for HEARTBEAT_MISSES Status
         # cycles and longer than its own motor watchdog (which would cut them anyway)
@@ -230,6 +246,8 @@ class PlantDaemon(DaemonBase):
                 self.end_reason = "stopped"
                 return
             self._send(self.ticker.supervisor_frames(k) + self.ticker.sensor_frames(k))
+            if o.on_tick is not None:
+                o.on_tick(k, self.plant)
             last = k == self.ticker.n_ticks - 1
             cmds = self.plant.commands_this_tick  # a fresh list every tick
             self.wait.commands(k, cmds, o.startup_timeout_s if k == 0 else o.reply_timeout_s, last)
@@ -274,6 +292,8 @@ class PlantDaemon(DaemonBase):
             # those ticks are integrated, their frames are lost
             while j < min(tick.index, n_ticks):
                 self.ticker.sensor_frames(j)
+                if o.on_tick is not None:
+                    o.on_tick(j, self.plant)
                 self.lost_ticks += 1
                 if self._end_tick(j):
                     return False
@@ -289,6 +309,8 @@ class PlantDaemon(DaemonBase):
             if j % timing_every == 0:
                 out.append(self._timing_frame(j * T))
             self._send(out, o.wall())
+            if o.on_tick is not None:
+                o.on_tick(j, self.plant)
             state["j"] = j + 1
             return not self._end_tick(j)
 
@@ -339,6 +361,7 @@ class PlantDaemon(DaemonBase):
             "supervisor_stop": None
             if sup.stopped_at is None
             else {"at_s": sup.stopped_at, "reason": sup.reason},
+            "supervisor": list(sup.history),
             # realtime: plant time + t0 is the monotonic clock of the loops' stalls
             "t0_monotonic_s": self._t0 if self.opts.mode == "realtime" else None,
         }

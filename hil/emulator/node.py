@@ -137,6 +137,8 @@ class PlantNode:
         self.ctrl_state: list[int | None] = [None] * n
         self.ctrl_status_t: list[float | None] = [None] * n  # time of the last R{i}_Status
         self.ctrl_faults: list[int] = [0] * n
+        #: ``R{i}_Status.AugEnergy`` as last reported (J); None before the first status
+        self.ctrl_aug_energy: list[float | None] = [None] * n
         self.commands_this_tick = [0] * n
         self._cmd_payload: list[bytes | None] = [None] * n  # first valid command this tick
         self._cmd_last: list[bytes | None] = [None] * n  # the last tick's command
@@ -236,6 +238,7 @@ class PlantNode:
             self.ctrl_state[i] = int(v["State"])
             self.ctrl_status_t[i] = self.tick * self.T_s
             self.ctrl_faults[i] = int(v["FaultFlags"])
+            self.ctrl_aug_energy[i] = float(v["AugEnergy"])
         elif kind is K.SUPERVISOR and int(v["Command"]) == SupervisorCommand.ESTOP:
             self.state = PlantState.ESTOP
             for d in self.drivers:

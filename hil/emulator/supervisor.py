@@ -7,9 +7,15 @@ commands, repeated every Supervisor cycle and sent at once on a change)
 and requests STOP for the whole team; each controller then brakes with
 dissipative torques only. A latched STOP is lifted only by an operator
 (a new run, or RESET then RUN from outside).
+
+The operator can be scripted (``script``): commands at given times, e.g. a
+STOP at 2 s to test a controller's reaction without a fault (the HIL test
+kit's ``hil_supervisor`` fixture).
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import can
 
@@ -26,9 +32,17 @@ class Supervisor:
     ----------
     scn : Scenario
     codec : Codec
+    script : sequence of (float, SupervisorCommand)
+        Operator commands: from time ``t_s`` (s) on, the team is sent ``command``
+        (STOP and ESTOP latch as a stop of the team would; RUN or RESET lift it).
     """
 
-    def __init__(self, scn: Scenario, codec: Codec) -> None:
+    def __init__(
+        self,
+        scn: Scenario,
+        codec: Codec,
+        script: Sequence[tuple[float, SupervisorCommand]] = (),
+    ) -> None:
         self.n = scn.n_robots
         self.T_s = scn.timing.T_s
         self._tx = codec.sender(K.SUPERVISOR)
@@ -39,9 +53,14 @@ class Supervisor:
         self.reason: str | None = None
         self.stopped_at: float | None = None
         self._changed = False
+        self._script = sorted(((float(t), SupervisorCommand(c)) for t, c in script), key=_first)
+        #: every change of the team command: ``{"t_s", "command", "reason"}``
+        self.history: list[dict[str, object]] = []
 
     def observe(self, t: float, states: list[int | None], status_t: list[float | None]) -> None:
         """Robots' last reported states and the times of their last status frames."""
+        while self._script and self._script[0][0] <= t + 1e-12:
+            self._operator(t, self._script.pop(0)[1])
         if self.command is not SupervisorCommand.RUN:
             return
         for i, (st, ts) in enumerate(zip(states, status_t, strict=True)):
@@ -59,7 +78,24 @@ class Supervisor:
                 self.reason = why
                 self.stopped_at = t
                 self._changed = True
+                self.history.append({"t_s": t, "command": "STOP", "reason": why})
                 return
+
+    def _operator(self, t: float, cmd: SupervisorCommand) -> None:
+        """A scripted operator command at time ``t`` (s)."""
+        if cmd == self.command:
+            return
+        self.command = cmd
+        self._changed = True
+        why = f"operator: {cmd.name} at t = {t:.3f} s"
+        self.history.append({"t_s": t, "command": cmd.name, "reason": why})
+        if cmd in (SupervisorCommand.STOP, SupervisorCommand.ESTOP):
+            self.reason = why
+            self.stopped_at = t
+        else:
+            self.reason = None
+            self.stopped_at = None
+            self._started = [False] * self.n  # watch the robots afresh once they run again
 
     def frames(self, k: int) -> list[can.Message]:
         """The Supervisor frame of tick ``k``, if one is due (cycle or change)."""
@@ -71,3 +107,7 @@ class Supervisor:
                 {"Command": int(self.command), "TargetMask": 0xFFFF}, timestamp=k * self.T_s
             )
         ]
+
+
+def _first(entry: tuple[float, SupervisorCommand]) -> float:
+    return entry[0]

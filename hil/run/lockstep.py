@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,7 +25,7 @@ from typing import Any
 import can
 
 from config import Scenario
-from dbc import Codec, MessageKind
+from dbc import Codec, MessageKind, SupervisorCommand
 from dbc import load_file as load_dbc
 from firmware_model.bus import can_filters, drain, open_bus
 from firmware_model.node import ControllerNode
@@ -70,18 +70,29 @@ class RunOptions:
     realtime: bool = False
     #: with ``realtime``: SCHED_FIFO priority (None: default policy)
     rt_priority: int | None = None
+    #: the controller nodes: ``(scenario, robot, codec) -> node`` (default: the firmware's
+    #: :class:`~firmware_model.node.ControllerNode`). Any object with the node protocol
+    #: (``receive(msg, now) -> tick | None``, ``step(t) -> frames``) will do; for one that
+    #: is not a ControllerNode the telemetry's ``r{i}_k_J``/``r{i}_state`` are what its
+    #: ``R{i}_Status`` says (energy 0 J, state NaN before its first status) and its
+    #: estimates are NaN.
+    node_factory: Callable[[Scenario, int, Codec], Any] | None = None
+    #: scripted operator commands of the team supervisor: ``(t_s, SupervisorCommand)``
+    supervisor_script: Sequence[tuple[float, SupervisorCommand]] = ()
 
 
 @dataclass
 class RunResult:
     summary: dict[str, Any]
     telemetry: Telemetry
-    nodes: list[ControllerNode]
+    nodes: list[Any]
     plant: PlantNode
     frames_sent: int
     frames_recorded: int
     wall_s: float
     files: dict[str, str] = field(default_factory=dict)
+    #: every change of the team supervisor's command: ``{"t_s", "command", "reason"}``
+    supervisor: list[dict[str, Any]] = field(default_factory=list)
 
 
 def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
@@ -94,10 +105,13 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
     opts = opts or RunOptions()
     codec = opts.codec or load_dbc()
     channel = opts.channel or (unique_virtual_channel() if opts.interface == "virtual" else None)
-    ticker = PlantTicker(scn, codec, telemetry_every=opts.telemetry_every)
+    ticker = PlantTicker(
+        scn, codec, telemetry_every=opts.telemetry_every, supervisor_script=opts.supervisor_script
+    )
     plant = ticker.plant
     n_ticks = ticker.n_ticks
-    nodes = [ControllerNode(scn, i + 1, codec) for i in range(scn.n_robots)]
+    make = opts.node_factory or ControllerNode
+    nodes: list[Any] = [make(scn, i + 1, codec) for i in range(scn.n_robots)]
     out = opts.out_dir
     log_path = out / opts.log_name if out is not None else None
     mon = ticker.monitor
@@ -116,8 +130,9 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
         )
         buses.append(plant_bus)
         ctrl_buses = []
-        for nd in nodes:
-            b = wrap(f"r{nd.robot}", open_bus(opts.interface, channel, can_filters=nd.can_filters))
+        for i, nd in enumerate(nodes):
+            filters = getattr(nd, "can_filters", None)
+            b = wrap(f"r{i + 1}", open_bus(opts.interface, channel, can_filters=filters))
             buses.append(b)
             ctrl_buses.append(b)
         if opts.realtime:
@@ -144,9 +159,8 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
                             sent += 1
             for msg in drain(plant_bus):
                 plant.receive(msg)
-            u = plant.plant.velocity
-            e_aug = sum(nd.controller.energy(u[0], u[1]) for nd in nodes)
-            ticker.end_tick(k, [node_row(nd) for nd in nodes], e_aug)
+            rows, e_aug = _node_rows(nodes, plant)
+            ticker.end_tick(k, rows, e_aug)
             for msg in drain(monitor):
                 recorder.write(msg)
             if opts.progress is not None:
@@ -171,12 +185,15 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
     summary["frames_sent"] = sent
     summary["frames_recorded"] = recorder.count
     summary["wall_time_s"] = wall
-    summary["rejected_frames"] = {f"r{nd.robot}": dict(nd.counters.rejected) for nd in nodes} | {
+    ours = [(i + 1, nd) for i, nd in enumerate(nodes) if isinstance(nd, ControllerNode)]
+    summary["rejected_frames"] = {f"r{r}": dict(nd.counters.rejected) for r, nd in ours} | {
         "plant": dict(plant.counters.rejected)
     }
     # measured at each node's decoders (frames of another robot that reached one): must be 0
-    summary["foreign_frames_decoded"] = sum(nd.counters.foreign_decoded for nd in nodes)
+    # (a node that is not the firmware's has no such counter: not measured)
+    summary["foreign_frames_decoded"] = sum(nd.counters.foreign_decoded for _, nd in ours)
     res = RunResult(summary, tel, nodes, plant, sent, recorder.count, wall)
+    res.supervisor = list(ticker.supervisor.history)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         tel.write_csv(out / "telemetry.csv")
@@ -191,6 +208,31 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
 
             res.files.update(plot_run(scn, tel, out))
     return res
+
+
+def _node_rows(nodes: list[Any], plant: PlantNode) -> tuple[list[NodeRow], float]:
+    """Per robot the node's telemetry values, and Σ k_i at the true object velocity (J).
+
+    A firmware node reports itself; any other node is known by its ``R{i}_Status``.
+    """
+    u = plant.plant.velocity
+    rows = []
+    e_aug = 0.0
+    for i, nd in enumerate(nodes):
+        if isinstance(nd, ControllerNode):
+            rows.append(node_row(nd))
+            e_aug += nd.controller.energy(u[0], u[1])
+            continue
+        k = plant.ctrl_aug_energy[i]
+        st = plant.ctrl_state[i]
+        rows.append(
+            NodeRow(
+                math.nan, math.nan, math.nan, math.nan, math.nan, math.nan,
+                0.0 if k is None else k, math.nan if st is None else float(st),
+            )
+        )  # fmt: skip
+        e_aug += 0.0 if k is None else k
+    return rows, e_aug
 
 
 class PlantTicker:
@@ -212,9 +254,18 @@ class PlantTicker:
         The bus contract.
     telemetry_every : int
         Record every n-th tick.
+    supervisor_script : sequence of (float, SupervisorCommand)
+        Scripted operator commands of the team supervisor
+        (:class:`~hil.emulator.supervisor.Supervisor`).
     """
 
-    def __init__(self, scn: Scenario, codec: Codec, telemetry_every: int = 1) -> None:
+    def __init__(
+        self,
+        scn: Scenario,
+        codec: Codec,
+        telemetry_every: int = 1,
+        supervisor_script: Sequence[tuple[float, SupervisorCommand]] = (),
+    ) -> None:
         self.scn = scn
         self.T_s = T = scn.timing.T_s
         self.n_ticks = round(scn.duration_s / T)
@@ -222,7 +273,7 @@ class PlantTicker:
         self.every = max(telemetry_every, 1)
         self.telemetry = Telemetry(scn.n_robots, self.n_ticks // self.every + 1)
         self.monitor = make_monitor(scn)
-        self.supervisor = Supervisor(scn, codec)
+        self.supervisor = Supervisor(scn, codec, supervisor_script)
         self._phi_target = orientation_task(scn).target
 
     def supervisor_frames(self, k: int) -> list[can.Message]:
