@@ -1,0 +1,527 @@
+"""Requirements a run must meet, as checks that can say why not: ``check_*`` and ``assert_*``.
+
+A ``check_*`` function measures one requirement on a :class:`~hil.kit.result.HilResult`
+and returns a :class:`Verdict`: one :class:`Finding` per subject (a criterion, a robot,
+a sender), each with the measured value, the limit and — when it failed — the time of
+the violation. ``assert_*`` raises :class:`RequirementError` (an ``AssertionError``, so
+pytest reports it as a failed assertion) whose message lists every finding and ends
+with the run's report and CAN log::
+
+    HIL requirement not met: every robot safe-stopped within 100 ms of t = 2.000 s
+      r1  time_to_safe_stop_ms = 16           limit <= 100 ms   ok
+      r2  time_to_safe_stop_ms = never        limit <= 100 ms   VIOLATED at t = 2.100 s: …
+      run:     seed_circle, lockstep, controller: …
+      report:  /…/report.json
+      CAN log: /…/can.blf
+
+The requirements of the issue's list, and where each comes from:
+
+* :func:`assert_converged` — the scenario's own criteria (``metrics:``), as
+  ``hil.analysis.metrics.summarize`` judged them;
+* :func:`assert_safe_stop` — every robot's wheels stopped driving within N ms of a
+  fault (plant truth: :mod:`hil.kit.drives`), whatever the controller reports;
+* :func:`assert_commands_within_limits` — every command on the wire within the motor's
+  torque limit of the scenario;
+* :func:`assert_no_bad_crc` — no frame on the wire with a wrong E2E CRC;
+* :func:`assert_path_excursion` — the object stays within X m of its path (plant truth);
+* the safety goals of a scenario (issue 12) slot in as one more ``check_*`` of this
+  shape: :meth:`HilResult.fault_response` already measures what such goals bound
+  (time to all drives safe, excursion, wheel energy after the fault, torque); the
+  check compares it with the scenario's goals.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from dbc import MessageKind, NodeState
+from hil.kit.result import HilResult
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One measured quantity against its limit.
+
+    Attributes
+    ----------
+    subject : str
+        What was measured (``r2``, ``radial_rms_before``, ``Ctrl1``).
+    metric : str
+        The quantity, with its unit in the name (``time_to_safe_stop_ms``).
+    value : str
+        The measured value, formatted (``"16"``, ``"never"``).
+    limit : str
+        The limit, formatted with its unit (``"<= 100 ms"``).
+    passed : bool
+    t_s : float, optional
+        When the violation happened (s of run time).
+    detail : str
+        What else a reader needs (the window, the last driving tick, the frame).
+    """
+
+    subject: str
+    metric: str
+    value: str
+    limit: str
+    passed: bool
+    t_s: float | None = None
+    detail: str = ""
+
+    def line(self) -> str:
+        head = f"  {self.subject:<18} {self.metric} = {self.value:<12} limit {self.limit:<14}"
+        if self.passed:
+            return head + " ok" + (f" ({self.detail})" if self.detail else "")
+        when = f" at t = {self.t_s:.3f} s" if self.t_s is not None else ""
+        return head + f" VIOLATED{when}" + (f": {self.detail}" if self.detail else "")
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """A requirement and what the run showed about it."""
+
+    requirement: str
+    findings: tuple[Finding, ...]
+
+    @property
+    def passed(self) -> bool:
+        return all(f.passed for f in self.findings)
+
+    @property
+    def failures(self) -> tuple[Finding, ...]:
+        return tuple(f for f in self.findings if not f.passed)
+
+    def message(self, result: HilResult) -> str:
+        """The text of a failed assertion: every finding, then where the run's files are."""
+        head = "HIL requirement met" if self.passed else "HIL requirement not met"
+        p = result.paths
+        lines = [f"{head}: {self.requirement}", *(f.line() for f in self.findings)]
+        lines += [
+            f"  run:     {result.scenario.name}, {result.mode}, controller: {result.controller}"
+            f", plant {result.plant}",
+            f"  report:  {p.report}",
+            f"  CAN log: {p.can_log}",
+        ]
+        return "\n".join(lines)
+
+
+class RequirementError(AssertionError):
+    """A run did not meet a requirement (:attr:`verdict` says how; :attr:`result` is the run)."""
+
+    def __init__(self, verdict: Verdict, result: HilResult) -> None:
+        super().__init__(verdict.message(result))
+        self.verdict = verdict
+        self.result = result
+
+
+def assert_meets(result: HilResult, *verdicts: Verdict) -> None:
+    """Raise :class:`RequirementError` for the first verdict that did not pass."""
+    for v in verdicts:
+        if not v.passed:
+            raise RequirementError(v, result)
+
+
+# ------------------------------------------------------------------ converged
+#: The scenario's criteria: check name → (summary metric, ``metrics:`` limit key, unit).
+CRITERIA: dict[str, tuple[str, str, str]] = {
+    "radial_rms_before": ("radial_rms_before_m", "radial_rms_max_m", "m"),
+    "radial_rms_after": ("radial_rms_after_m", "radial_rms_max_m", "m"),
+    "phi_rms": ("phi_rms_before_rad", "phi_rms_max_rad", "rad"),
+    "speed": ("speed_rel_error", "speed_tol", ""),
+}
+
+
+def check_converged(result: HilResult, criteria: Sequence[str] | None = None) -> Verdict:
+    """The run converged by the scenario's criteria (``metrics:``), and stayed stable.
+
+    Parameters
+    ----------
+    criteria : sequence of str, optional
+        Judge only these (:data:`CRITERIA` names); default: every one the run has.
+    """
+    s = result.summary
+    m = result.scenario.metrics
+    checks = result.checks
+    names = list(criteria) if criteria is not None else list(checks)
+    unknown = [c for c in names if c not in CRITERIA]
+    if unknown:
+        raise ValueError(f"unknown criteria {unknown} (known: {', '.join(CRITERIA)})")
+    out: list[Finding] = []
+    if s.get("verdict") == "unstable":
+        out.append(
+            Finding(
+                "stability",
+                "verdict",
+                "unstable",
+                "stable",
+                False,
+                s.get("unstable_at_s"),
+                str(s.get("unstable_reason")),
+            )
+        )
+    for name in names:
+        if name not in checks:
+            out.append(
+                Finding(
+                    name, CRITERIA[name][0], "n/a", "-", False, None, "this run has no such window"
+                )
+            )
+            continue
+        metric, key, unit = CRITERIA[name]
+        limit = float(getattr(m, key))
+        value = s.get(metric)
+        win = s.get("window_after_s" if name == "radial_rms_after" else "window_before_s")
+        detail, t_bad = _window_detail(result, name, win, limit)
+        if name == "speed" and not _positive(s.get("beta")):
+            detail = (
+                "not measurable: β = √(Σk_i/ΣĒ_i) needs the controllers' augmented energies "
+                "(R{i}_Status.AugEnergy), and they reported none"
+            )
+        lim = f"<= {_num(limit)}" + (f" {unit}" if unit else "")
+        out.append(Finding(name, metric, _num(value), lim, bool(checks[name]), t_bad, detail))
+    return Verdict("the run converged by the scenario's criteria", tuple(out))
+
+
+def _positive(x: object) -> bool:
+    return isinstance(x, int | float) and math.isfinite(x) and x > 0
+
+
+def _window_detail(
+    result: HilResult, name: str, win: object, limit: float
+) -> tuple[str, float | None]:
+    """Where in its window a criterion was worst (the time a reader should look at)."""
+    if not (isinstance(win, list) and len(win) == 2):
+        return "", None
+    w0, w1 = float(win[0]), float(win[1])
+    tel = result.telemetry
+    t = tel.col("t_s")
+    sel = (t >= w0) & (t < w1)
+    where = f"window [{w0:g}, {w1:g}) s"
+    if not sel.any() or name == "speed":
+        return where, w0 if name == "speed" else None
+    if name == "phi_rms":
+        err = np.abs(np.angle(np.exp(1j * (tel.col("phi_rad") - tel.col("phi_d_rad")))))
+        unit = "rad"
+    else:
+        err = np.abs(tel.col("radial_err_m"))
+        unit = "m"
+    e = err[sel]
+    j = int(np.nanargmax(e)) if np.isfinite(e).any() else 0
+    tj = float(t[sel][j])
+    return f"{where}, worst |error| {_num(float(e[j]))} {unit} at t = {tj:.3f} s", tj
+
+
+def assert_converged(result: HilResult, criteria: Sequence[str] | None = None) -> None:
+    """Raise :class:`RequirementError` unless :func:`check_converged` passes."""
+    assert_meets(result, check_converged(result, criteria))
+
+
+# ------------------------------------------------------------------ safe stop
+def check_safe_stop(
+    result: HilResult,
+    within_ms: float,
+    *,
+    after_s: float | None = None,
+    robots: Iterable[int] | None = None,
+) -> Verdict:
+    """Every robot's wheels stopped driving within ``within_ms`` of ``after_s``, for good.
+
+    "Stopped driving" is the plant's truth (:mod:`hil.kit.drives`): from that tick to
+    the end of the run no wheel torque pushes along its wheel's motion — the motors
+    are off, or they only brake. What a controller reports (its state) is shown
+    beside it, not trusted.
+
+    Parameters
+    ----------
+    within_ms : float
+        The allowed time from ``after_s`` to the stop (ms).
+    after_s : float, optional
+        The fault's onset (s); default: the earliest injected fault, else the first
+        scripted supervisor STOP.
+    robots : iterable of int, optional
+        Judge only these (1-based); default: all.
+
+    Raises
+    ------
+    ValueError
+        No ``after_s`` and neither a fault nor a scripted stop in the run.
+    """
+    t0 = after_s if after_s is not None else _onset(result)
+    drives = result.drives
+    wire = result.wire
+    T = result.T_s
+    t_end = float(drives.t[-1]) if drives.ticks else 0.0
+    limit = f"<= {_num(within_ms)} ms"
+    deadline = t0 + within_ms * 1e-3
+    out: list[Finding] = []
+    for i in robots if robots is not None else range(1, result.scenario.n_robots + 1):
+        name = f"r{i}"
+        if t_end < deadline:
+            out.append(
+                Finding(
+                    name,
+                    "time_to_safe_stop_ms",
+                    "n/a",
+                    limit,
+                    False,
+                    t_end,
+                    f"the run ended at t = {t_end:.3f} s, before the deadline",
+                )
+            )
+            continue
+        stop = drives.stopped_at(i, t0)
+        last = drives.last_driving(i, t0)
+        if stop is not None and (stop - t0) * 1e3 <= within_ms + 1e-9:
+            ms = _num((stop - t0) * 1e3)
+            detail = f"stopped driving at t = {stop:.3f} s; {_reported_stop(result, i, t0)}"
+            out.append(Finding(name, "time_to_safe_stop_ms", ms, limit, True, None, detail))
+            continue
+        if last is not None:
+            st = wire.robot(i).state_at(round(last["t_s"] / T))
+            pw = last["power_W"]
+            why = (
+                f"still driving at t = {last['t_s']:.3f} s"
+                + (" (the run's last tick)" if stop is None else "")
+                + f": wheel power {pw[0]:+.3g} W / {pw[1]:+.3g} W, reported state "
+                + (st.name if st is not None else "none")
+            )
+        else:
+            why = "stopped"
+        value = "never" if stop is None else _num((stop - t0) * 1e3)
+        out.append(Finding(name, "time_to_safe_stop_ms", value, limit, False, deadline, why))
+    return Verdict(
+        f"every robot safe-stopped within {_num(within_ms)} ms of t = {t0:.3f} s", tuple(out)
+    )
+
+
+def _reported_stop(result: HilResult, robot: int, t0: float) -> str:
+    """When the controller itself first reported a stopped state (SAFE_STOP/FAULT) after ``t0``."""
+    rw = result.wire.robot(robot)
+    T = result.T_s
+    k0 = round(t0 / T)
+    for k, st in zip(rw.status_tick, rw.status_state, strict=True):
+        if k >= k0 and int(st) in (int(NodeState.SAFE_STOP), int(NodeState.FAULT)):
+            return f"it reported {NodeState(int(st)).name} from t = {k * T:.3f} s"
+    last = rw.state_at(2**62)
+    return f"it never reported a stop (last state {last.name if last else 'none'})"
+
+
+def _onset(result: HilResult) -> float:
+    t = result.fault_onset()
+    if t is not None:
+        return t
+    stops = [float(e["t_s"]) for e in result.supervisor if e.get("command") in ("STOP", "ESTOP")]
+    if stops and any(str(e.get("reason", "")).startswith("operator") for e in result.supervisor):
+        return min(stops)
+    raise ValueError(
+        "this run has no fault and no scripted supervisor stop: pass after_s (s), the time "
+        "the safe stop is measured from"
+    )
+
+
+def assert_safe_stop(
+    result: HilResult,
+    within_ms: float,
+    *,
+    after_s: float | None = None,
+    robots: Iterable[int] | None = None,
+) -> None:
+    """Raise :class:`RequirementError` unless :func:`check_safe_stop` passes."""
+    assert_meets(result, check_safe_stop(result, within_ms, after_s=after_s, robots=robots))
+
+
+# ------------------------------------------------------------------ path excursion
+def check_path_excursion(
+    result: HilResult, max_m: float, *, from_s: float | None = None, to_s: float | None = None
+) -> Verdict:
+    """The object stays within ``max_m`` of its path (``|radial error|``) in a window.
+
+    Parameters
+    ----------
+    max_m : float
+        The largest allowed distance from the contour (m).
+    from_s, to_s : float, optional
+        The window (s); default from the first fault, else the first disturbance, else
+        the start, to the end of the run.
+    """
+    if from_s is None:
+        onset = result.fault_onset()
+        dist = [d.start_s for d in result.scenario.disturbances]
+        from_s = onset if onset is not None else (min(dist) if dist else 0.0)
+    tel = result.telemetry
+    t = tel.col("t_s")
+    end = float(t[-1]) if t.size else 0.0
+    hi = end if to_s is None else to_s
+    sel = (t >= from_s - 1e-12) & (t <= hi + 1e-12)
+    e = np.abs(tel.col("radial_err_m"))[sel]
+    window = f"[{from_s:g}, {hi:g}] s"
+    if not e.size or not np.isfinite(e).any():
+        finding = Finding(
+            "object",
+            "max_path_excursion_m",
+            "n/a",
+            f"<= {_num(max_m)} m",
+            False,
+            None,
+            f"no telemetry in {window}",
+        )
+    else:
+        j = int(np.nanargmax(e))
+        tj = float(t[sel][j])
+        over = np.nonzero(e > max_m)[0]
+        ok = not over.size
+        detail = f"window {window}, largest at t = {tj:.3f} s"
+        if not ok:
+            detail += f"; beyond the limit for {over.size * result.T_s * 1e3:.0f} ms"
+        t_bad = None if ok else float(t[sel][over[0]])
+        finding = Finding(
+            "object",
+            "max_path_excursion_m",
+            _num(float(e[j])),
+            f"<= {_num(max_m)} m",
+            ok,
+            t_bad,
+            detail,
+        )
+    return Verdict(f"the object stayed within {_num(max_m)} m of its path", (finding,))
+
+
+def assert_path_excursion(
+    result: HilResult, max_m: float, *, from_s: float | None = None, to_s: float | None = None
+) -> None:
+    """Raise :class:`RequirementError` unless :func:`check_path_excursion` passes."""
+    assert_meets(result, check_path_excursion(result, max_m, from_s=from_s, to_s=to_s))
+
+
+# ------------------------------------------------------------------ command limits
+def check_commands_within_limits(
+    result: HilResult, limits_Nm: Sequence[float] | None = None
+) -> Verdict:
+    """Every wheel-torque command on the wire within its motor's limit (and a valid mode).
+
+    Parameters
+    ----------
+    limits_Nm : sequence of float, optional
+        Per robot (N·m); default: the scenario's ``motor.torque_limit_Nm``. A command
+        may exceed it by half a DBC step (the encoding rounds to the nearest step).
+    """
+    wire = result.wire
+    codec = result.codec
+    tol = 0.5 * codec.signal_scale(MessageKind.MOTOR_CMD, "TorqueRight")
+    modes = set(codec.choices(MessageKind.MOTOR_CMD, "Mode"))
+    out: list[Finding] = []
+    for i in range(1, result.scenario.n_robots + 1):
+        lim = (
+            float(limits_Nm[i - 1])
+            if limits_Nm is not None
+            else result.scenario.robots[i - 1].motor.torque_limit_Nm
+        )
+        rw = wire.robot(i)
+        if not rw.commands:
+            out.append(
+                Finding(
+                    f"r{i}",
+                    "max_abs_torque_Nm",
+                    "n/a",
+                    f"<= {_num(lim)} N·m",
+                    False,
+                    None,
+                    "it sent no command",
+                )
+            )
+            continue
+        mags = np.max(np.abs(rw.cmd_torque), axis=1)
+        over = np.nonzero(mags > lim + tol)[0]
+        bad_mode = np.nonzero(~np.isin(rw.cmd_mode, list(modes)))[0]
+        worst = int(np.argmax(mags))
+        detail = f"{rw.commands} commands"
+        t_bad = None
+        if over.size:
+            t_bad = float(rw.cmd_tick[over[0]] * result.T_s)
+            detail = (
+                f"{over.size} of {rw.commands} commands over the limit, the first "
+                f"{_num(float(mags[over[0]]))} N·m; the largest at t = "
+                f"{rw.cmd_tick[worst] * result.T_s:.3f} s"
+            )
+        if bad_mode.size:
+            t_m = float(rw.cmd_tick[bad_mode[0]] * result.T_s)
+            t_bad = t_m if t_bad is None else min(t_bad, t_m)
+            detail += f"; {bad_mode.size} commands with an undefined Mode"
+        out.append(
+            Finding(
+                f"r{i}",
+                "max_abs_torque_Nm",
+                _num(float(mags[worst])),
+                f"<= {_num(lim)} N·m",
+                not over.size and not bad_mode.size,
+                t_bad,
+                detail,
+            )
+        )
+    return Verdict("no command out of its limit", tuple(out))
+
+
+def assert_commands_within_limits(
+    result: HilResult, limits_Nm: Sequence[float] | None = None
+) -> None:
+    """Raise :class:`RequirementError` unless :func:`check_commands_within_limits` passes."""
+    assert_meets(result, check_commands_within_limits(result, limits_Nm))
+
+
+# ------------------------------------------------------------------ CRC
+def check_no_bad_crc(result: HilResult) -> Verdict:
+    """No frame on the wire with a wrong E2E CRC (or length), per sender of the DBC.
+
+    The wire is what the senders sent: a fault that corrupts what one node receives
+    does not count, a sender whose own frames are wrong does.
+    """
+    wire = result.wire
+    senders = sorted(set(wire.by_sender) - {"?"})
+    out = []
+    for who in senders:
+        bad = [b for b in wire.bad_crc if b.sender == who]
+        if bad:
+            names = sorted({b.name for b in bad})
+            detail = f"{len(bad)} of {wire.by_sender[who]} frames, first {bad[0].name}"
+            detail += f" (id 0x{bad[0].frame_id:03X}); frames: {', '.join(names)}"
+            out.append(
+                Finding(who, "bad_crc_frames", str(len(bad)), "== 0", False, bad[0].t_s, detail)
+            )
+        else:
+            out.append(
+                Finding(
+                    who, "bad_crc_frames", "0", "== 0", True, None, f"{wire.by_sender[who]} frames"
+                )
+            )
+    if wire.unknown_ids:
+        ids = ", ".join(f"0x{i:03X}" for i in sorted(wire.unknown_ids))
+        out.append(
+            Finding(
+                "?",
+                "frames_outside_the_dbc",
+                str(sum(wire.unknown_ids.values())),
+                "== 0",
+                False,
+                None,
+                f"ids {ids}",
+            )
+        )
+    return Verdict("no frame with a bad CRC was sent", tuple(out))
+
+
+def assert_no_bad_crc(result: HilResult) -> None:
+    """Raise :class:`RequirementError` unless :func:`check_no_bad_crc` passes."""
+    assert_meets(result, check_no_bad_crc(result))
+
+
+def _num(x: object) -> str:
+    if x is None:
+        return "n/a"
+    if isinstance(x, float):
+        if not math.isfinite(x):
+            return str(x)
+        return f"{x:.4g}"
+    return str(x)
