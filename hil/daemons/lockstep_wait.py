@@ -49,6 +49,11 @@ class LockstepWait:
         Ends any wait.
     events : list of dict
         Where reply timeouts and status-alignment events are appended.
+    settled : callable, optional
+        ``settled(k, i)``: robot ``i``'s (0-based) answer to tick ``k`` will not arrive,
+        and that is known (a relay between the plant and the robot withheld its SYNC,
+        or its command, on purpose: fault injection). Such a robot is not waited for in
+        that tick, as an in-process run would not wait for it either.
     """
 
     def __init__(
@@ -60,6 +65,7 @@ class LockstepWait:
         poll_s: float,
         stop: threading.Event,
         events: list[dict[str, Any]],
+        settled: Callable[[int, int], bool] | None = None,
     ) -> None:
         self.n = n
         self.status_every = status_every
@@ -73,6 +79,8 @@ class LockstepWait:
         self.status_aligned = [True] * n
         self.status_seen = [False] * n  # set by the daemon when a robot's status arrives
         self.final_tick = False
+        self.settled = settled
+        self.excused = [0] * n  # ticks not waited for because ``settled`` said so
 
     def commands(self, k: int, cmds: list[int], timeout: float, last: bool = False) -> None:
         """Block until every answering robot's command of tick ``k`` is in.
@@ -93,7 +101,13 @@ class LockstepWait:
         expect = [i for i in range(self.n) if i not in self.silent]
         deadline = self._clock() + timeout
         grace: float | None = None
+        settled = self.settled
         while not self.stop.is_set():
+            if settled is not None:
+                gone = [i for i in expect if not cmds[i] and settled(k, i)]
+                for i in gone:
+                    self.excused[i] += 1
+                expect = [i for i in expect if i not in gone]
             expect = [
                 i
                 for i in expect

@@ -97,6 +97,12 @@ class PlantOptions(DaemonOptions):
         The controllers are not this project's firmware: until a robot's first
         ``R{i}_Status`` its energy counts as 0 J and its state as unknown (NaN),
         instead of a fresh firmware node's values.
+    settled : callable, optional
+        Lockstep: ``settled(k, i)`` says robot ``i``'s (0-based) answer to tick ``k``
+        will not come (``LockstepWait``): a fault-injecting relay withheld it.
+    shutdown_timeout_s : float, optional
+        Lockstep: longest wait for the controllers' shutdown frames after the last
+        tick (s; default ``reply_timeout_s``).
     """
 
     error = HilInitializationError
@@ -108,6 +114,8 @@ class PlantOptions(DaemonOptions):
     on_tick: Callable[[int, PlantNode], None] | None = None
     supervisor_script: Sequence[tuple[float, SupervisorCommand]] = ()
     foreign_controllers: bool = False
+    settled: Callable[[int, int], bool] | None = None
+    shutdown_timeout_s: float | None = None
 
     def check(self) -> None:
         super().check()
@@ -115,6 +123,10 @@ class PlantOptions(DaemonOptions):
             v = getattr(self, name)
             if not v > 0:
                 raise HilInitializationError(f"{name} = {v}: must be > 0 s")
+        if self.shutdown_timeout_s is not None and not self.shutdown_timeout_s > 0:
+            raise HilInitializationError(
+                f"shutdown_timeout_s = {self.shutdown_timeout_s}: must be > 0 s"
+            )
 
 
 class PlantDaemon(DaemonBase):
@@ -180,7 +192,14 @@ class PlantDaemon(DaemonBase):
         )
         status_every = max(1, round(codec.cycle_time_s(K.STATUS) / self.T_s))  # as nodes send
         self.wait = LockstepWait(
-            n, status_every, self._recv, self.opts.clock, self.opts.poll_s, self.stop, self.events
+            n,
+            status_every,
+            self._recv,
+            self.opts.clock,
+            self.opts.poll_s,
+            self.stop,
+            self.events,
+            settled=self.opts.settled,
         )
         self.superseded = [0] * n  # realtime: commands replaced by a newer one in the same period
         self.lost_ticks = 0  # realtime: ticks integrated without frames (skipped deadlines)
@@ -256,7 +275,8 @@ class PlantDaemon(DaemonBase):
                 return
         self.end_reason = "completed"
         status_ids = {sid: i for sid, (i, _) in self._status.items()}
-        self.wait.shutdown_frames(self._cmd_ids, status_ids, o.reply_timeout_s)
+        wait_s = o.shutdown_timeout_s if o.shutdown_timeout_s is not None else o.reply_timeout_s
+        self.wait.shutdown_frames(self._cmd_ids, status_ids, wait_s)
 
     def _run_realtime(self) -> None:
         o = self.opts
@@ -346,6 +366,7 @@ class PlantDaemon(DaemonBase):
             "robots": {
                 f"r{i + 1}": {
                     "reply_timeouts": w.reply_timeouts[i],
+                    "answers_withheld_by_relay": w.excused[i],
                     "superseded_commands": self.superseded[i],
                     "heartbeat_lost_at_end": self.heartbeats.lost[i],
                     "watchdog_trips": drivers[i].watchdog_trips,
