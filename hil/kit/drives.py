@@ -143,7 +143,7 @@ class DriveTrace:
     def write_csv(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         np.savetxt(
-            path, self.table, delimiter=",", header=",".join(self.names), comments="", fmt="%.9g"
+            path, self.table, delimiter=",", header=",".join(self.names), comments="", fmt="%.17g"
         )
 
     @property

@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +35,16 @@ from hil.kit.drives import DriveProbe
 
 #: Fault kinds that act on the plant's devices rather than on a link.
 DEVICE_FAULTS = (Saturate, Bias)
+
+#: Lockstep over a relay: the plant's longest blocking receive while it waits for the
+#: controllers (s). A withheld answer is settled by the relay, not by a frame, so the
+#: plant must look again soon; 2 ms is one control period at 500 Hz.
+LOCKSTEP_POLL_S = 0.002
+
+#: After the last tick, how long the plant waits for the controllers' shutdown frames (s).
+#: The relay records the wire until the processes have ended, so nothing is lost when a
+#: controller sends none (a third party need not).
+SHUTDOWN_WAIT_S = 1.0
 
 
 def split_faults(scn: Scenario) -> tuple[Scenario, Scenario]:
@@ -59,6 +69,7 @@ def run_plant_side(
     startup_timeout_s: float = 10.0,
     stop_on_unstable: bool = True,
     stop: threading.Event | None = None,
+    settled: Callable[[int, int], bool] | None = None,
 ) -> dict[str, Any]:
     """Run the plant of ``scn`` on ``bus`` until its end; returns what happened (JSON-ready).
 
@@ -77,6 +88,9 @@ def run_plant_side(
         The controllers are not this project's firmware (``PlantOptions``).
     reply_timeout_s, startup_timeout_s : float
         Lockstep: longest wait for a robot's command in a tick, and in tick 0 (s).
+    settled : callable, optional
+        Lockstep: the relay's word on answers that will not come
+        (:meth:`hil.kit.relay.FaultRelay.settled`).
 
     Returns
     -------
@@ -104,6 +118,10 @@ def run_plant_side(
         on_tick=on_tick,
         supervisor_script=tuple(supervisor_script),
         foreign_controllers=foreign_controllers,
+        settled=settled,
+        # the relay's word can come at any moment: look often while waiting
+        poll_s=LOCKSTEP_POLL_S if settled is not None else PlantOptions.poll_s,
+        shutdown_timeout_s=SHUTDOWN_WAIT_S,
     )
     daemon = PlantDaemon(scn, bus, codec=codec, opts=opts, stop=stop)
     try:

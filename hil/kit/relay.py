@@ -17,6 +17,13 @@ tick, as in the in-process run. Link faults act here (drop, burst, delay, jitter
 duplicate, reorder, corrupt, freeze, babble, spoof, crash); device faults (force
 sensor saturation and bias) act on the plant's sensors, wherever the plant runs.
 
+In lockstep the plant waits for every robot's answer to its ``Sync``; an in-process run
+never waits. When the relay withholds a robot's ``Sync`` (or delivers it corrupted, which
+the robot must reject) the robot cannot answer, and when it withholds or corrupts a
+command on its way to the plant that answer will not arrive: :meth:`FaultRelay.settled`
+tells the plant so (``PlantOptions.settled``), and the plant goes on at once, as the
+in-process run does, instead of waiting a reply timeout per withheld frame.
+
 Two differences from the in-process run, both of ordering: the controllers' frames of
 one tick reach the relay in whatever order their processes answer (a probabilistic
 fault on what the plant receives may then draw its random numbers for them in another
@@ -55,6 +62,22 @@ POLL_S = 0.05
 
 #: The plant's frames that precede its ``Sync`` in a tick (held until that Sync).
 BEFORE_SYNC = frozenset({K.SUPERVISOR, K.ODOMETRY, K.FORCE})
+
+#: After a gap the relay made in a controller's SYNCs (withheld, corrupted, out of
+#: sequence), the controller may take a few more SYNCs to trust the bus again before it
+#: steps — ours needs one confirming SYNC after a gap longer than its hold budget. For
+#: this many ticks after a gap, an answer that does not come within
+#: :data:`ANSWER_GRACE_S` is taken as not coming.
+RESYNC_TICKS = 3
+#: How long the plant waits for such an answer (s): two orders of magnitude above a
+#: controller process's answer time on a loaded 2-core machine, far below a reply timeout.
+ANSWER_GRACE_S = 0.5
+
+#: A ``Sync`` that reaches a controller intact but with a tick that does not advance (a
+#: frozen or reordered one) is rejected by a controller that checks its ticks, as ours
+#: does; one that does not check answers within milliseconds. The plant waits this long
+#: for such an answer before it goes on (s).
+STALE_SYNC_GRACE_S = 0.05
 
 
 @dataclass
@@ -115,6 +138,8 @@ class FaultRelay:
     restart : mapping of str to callable, optional
         Per robot role, how to power-cycle its controller when a crash fault ends
         (``crash`` with ``restart_after_s``).
+    clock : callable
+        Monotonic clock (s), for :data:`STALE_SYNC_GRACE_S`.
     """
 
     def __init__(
@@ -126,8 +151,10 @@ class FaultRelay:
         log_path: Path | None = None,
         lockstep: bool = True,
         restart: Mapping[str, Callable[[], None]] | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.scn = scn
+        self.clock = clock
         self.codec = codec
         self.T_s = scn.timing.T_s
         self.lockstep = lockstep
@@ -148,10 +175,20 @@ class FaultRelay:
             self._inboxes[p.name] = box
             self.proxies[p.name] = self.injector.bus_wrapper(role, box)  # type: ignore[assignment]
         self._restart = dict(restart or {})
-        self._nodes = [_Restartable(self._restart.get(f"r{i + 1}")) for i in range(scn.n_robots)]
+        # per port, the contract's E2E receiver of Sync as that port's controller runs it:
+        # a Sync it rejects (CRC, repeated or out-of-sequence counter) cannot be answered
+        self._sync_rx = {p.name: codec.receiver(K.SYNC) for p in ports}
+        self._nodes = [
+            _Restartable(self._restart.get(f"r{i + 1}"), self._power_cycled, f"r{i + 1}")
+            for i in range(scn.n_robots)
+        ]
         self.recorder = Recorder(log_path)
         self._sync_id = codec.frame_id(K.SYNC)
-        self._sync_rx = codec.receiver(K.SYNC)
+        self._plant_status_id = codec.frame_id(K.PLANT_STATUS)
+        # the plant sends its PlantStatus right after the Sync of every status tick (as
+        # PlantNode.begin_tick does): it belongs to that tick's burst
+        self._status_every = max(1, round(codec.cycle_time_s(K.PLANT_STATUS) / self.T_s))
+        self._burst_open = False
         self._q: queue.Queue[tuple[str, can.Message]] = queue.Queue()
         self._pending: list[can.Message] = []
         self._stop = threading.Event()
@@ -162,6 +199,26 @@ class FaultRelay:
         self.errors: list[str] = []
         self.ticks_seen = 0
         self._lock = threading.Lock()
+        # what each controller can answer (``settled``), per tick of the plant's Sync
+        self._sync_seen = -1  # the last Sync that arrived from the plant
+        self._delivered = -1  # the last tick whose burst went out to the controllers
+        self._robot_port = {
+            i: next(p.name for p in ports if f"r{i + 1}" in p.roles)
+            for i in range(scn.n_robots)
+            if any(f"r{i + 1}" in p.roles for p in ports)
+        }
+        self._cmd_robot = {codec.frame_id(K.MOTOR_CMD, i + 1): i for i in range(scn.n_robots)}
+        # the plant's E2E receivers of the commands, fed what the plant is fed: a command it
+        # will reject (CRC, counter, range) is an answer that will not arrive
+        self._cmd_rx = {
+            fid: codec.receiver(K.MOTOR_CMD, i + 1) for fid, i in self._cmd_robot.items()
+        }
+        self._expect: dict[str, int] = {}  # port → tick in which a fresh Sync reached it
+        self._stale: dict[str, tuple[int, float]] = {}  # port → (tick, when) of a stale Sync
+        self._last_sync: dict[str, int] = {}  # port → the highest Sync tick delivered to it
+        self._withheld: dict[int, int] = {}  # robot → tick its command did not reach the plant
+        self._gap: dict[str, int] = {}  # port → the last tick in which no fresh Sync reached it
+        self._delivered_at: dict[str, float] = {}  # port → when its last fresh Sync went out
 
     # ------------------------------------------------------------ set-up
     @staticmethod
@@ -216,9 +273,8 @@ class FaultRelay:
         for t in self._threads:
             t.join(max(deadline - time.monotonic(), 0.1))
         with self._lock:
-            for m in self._pending:
-                self._deliver(self.plant_port, m)
-            self._pending.clear()
+            if self._pending:
+                self._close_burst()
         self.recorder.close()
         for proxy in self.proxies.values():
             proxy.shutdown()  # and its inbox; the ports' buses belong to the caller
@@ -264,6 +320,12 @@ class FaultRelay:
         self.frames_in[src] += 1
         if src == self.plant_port:
             kind = self._kind(msg.arbitration_id)
+            if self._burst_open and msg.arbitration_id == self._plant_status_id:
+                self._pending.append(msg)
+                self._close_burst()
+                return
+            if self._burst_open:
+                self._close_burst()  # no PlantStatus came after all
             if kind in BEFORE_SYNC:
                 self._pending.append(msg)
                 return
@@ -271,26 +333,125 @@ class FaultRelay:
                 tick = self._tick_of(msg)
                 if tick is not None:
                     self.ticks_seen += 1
+                    self._sync_seen = tick
                     self.injector.on_tick(tick, self._nodes, None)
-                pending, self._pending = self._pending, []
-                for m in pending:
-                    self._deliver(src, m)
-        self._deliver(src, msg)
+                self._pending.append(msg)
+                if tick is not None and tick % self._status_every == 0:
+                    self._burst_open = True  # its PlantStatus follows at once
+                    return
+                self._close_burst()
+                return
+        self._deliver(src, [msg])
 
-    def _deliver(self, src: str, msg: can.Message) -> None:
-        """Record ``msg`` (the wire) and hand it to every other port through its proxy."""
-        self.recorder.write(self._stamped(msg))
+    def _close_burst(self) -> None:
+        """Deliver the plant's burst of a tick to each proxy as one batch, as the in-process
+        run does (frames a delay releases in this tick come after all of it)."""
+        burst, self._pending = self._pending, []
+        self._burst_open = False
+        self._deliver(self.plant_port, burst)
+        tick = self._delivered = self._sync_seen
+        for name in self.ports:
+            if name != self.plant_port and self._expect.get(name) != tick:
+                self._gap[name] = tick
+
+    def _deliver(self, src: str, msgs: list[can.Message]) -> None:
+        """Record ``msgs`` (the wire) and hand them to every other port through its proxy."""
+        for msg in msgs:
+            self.recorder.write(self._stamped(msg))
         for name, port in self.ports.items():
             if name == src:
                 continue
-            self._inboxes[name].put(msg)
+            for msg in msgs:
+                self._inboxes[name].put(msg)
             proxy = self.proxies[name]
+            outs = []
             while (out := proxy.recv(timeout=0.0)) is not None:
+                outs.append(out)
                 try:
                     port.bus.send(out)
                     self.frames_out[name] += 1
                 except can.CanError as e:
                     self.errors.append(f"port {name}: send failed: {e}")
+            if name == self.plant_port:
+                self._note_command(msgs[0] if len(msgs) == 1 else None, outs)
+            else:
+                self._note_syncs(name, outs)
+
+    def _power_cycled(self, role: str) -> None:
+        """A restarted controller's E2E receive state starts afresh (crash fault)."""
+        for p in self.ports.values():
+            if p.roles == (role,):
+                self._sync_rx[p.name] = self.codec.receiver(K.SYNC)
+                self._last_sync.pop(p.name, None)
+
+    def _note_syncs(self, port: str, outs: list[can.Message]) -> None:
+        """Which of the Sync frames that reached ``port`` its controller can answer."""
+        rx = self._sync_rx[port]
+        for m in outs:
+            if m.arbitration_id != self._sync_id or m.is_extended_id:
+                continue
+            if not rx.check(m.data).ok:
+                continue  # the contract has it rejected (CRC, counter): no answer can come
+            tick = self._tick_of(m)
+            if tick is None:
+                continue
+            if tick > self._last_sync.get(port, -1):
+                self._last_sync[port] = tick
+                self._expect[port] = self._sync_seen
+                self._delivered_at[port] = self.clock()
+            else:
+                self._stale[port] = (self._sync_seen, self.clock())
+
+    def _note_command(self, msg: can.Message | None, outs: list[can.Message]) -> None:
+        """Commands the plant will accept (its E2E and range checks) among ``outs``, and
+        whether robot ``msg``'s command of this tick is not among them."""
+        accepted = set()
+        for o in outs:
+            rx = self._cmd_rx.get(o.arbitration_id)
+            if rx is None or o.is_extended_id:
+                continue
+            ok = rx.check(o.data).ok
+            if ok:
+                values = rx.decode(o.data)
+                ok = self.codec.range_violation(K.MOTOR_CMD, values) is None
+            if ok:
+                accepted.add((o.arbitration_id, bytes(o.data)))
+        if msg is None:
+            return
+        i = self._cmd_robot.get(msg.arbitration_id)
+        if i is None or msg.is_extended_id:
+            return
+        if (msg.arbitration_id, bytes(msg.data)) not in accepted:
+            self._withheld[i] = self._sync_seen
+
+    def settled(self, k: int, i: int) -> bool:
+        """Robot ``i``'s (0-based) answer to tick ``k`` will not reach the plant (lockstep).
+
+        True when no fresh ``Sync`` that the contract's E2E check accepts reached its
+        controller in tick ``k`` (withheld, delayed, corrupted, out of sequence, or its
+        port crashed), or when its command of tick ``k`` was
+        withheld, altered or invalid on its way to the plant; after
+        :data:`STALE_SYNC_GRACE_S` also when only a stale ``Sync`` reached it, and after
+        :data:`ANSWER_GRACE_S` when a fresh one reached it within :data:`RESYNC_TICKS` of
+        a gap.
+        """
+        with self._lock:
+            if self._delivered < k:
+                return False  # the relay has not forwarded this tick's burst yet
+            if self._delivered > k:
+                return True
+            port = self._robot_port.get(i)
+            if port is None or self._withheld.get(i) == k:
+                return True
+            if self._expect.get(port) == k:
+                gap = self._gap.get(port)
+                if gap is not None and k - gap <= RESYNC_TICKS:
+                    return self.clock() - self._delivered_at[port] > ANSWER_GRACE_S
+                return False  # it got a fresh Sync: its answer is on its way
+            stale = self._stale.get(port)
+            if stale is not None and stale[0] == k:
+                return self.clock() - stale[1] > STALE_SYNC_GRACE_S
+            return True
 
     def _stamped(self, msg: can.Message) -> can.Message:
         t = self.injector.tick * self.T_s if self.lockstep else time.time()
@@ -336,9 +497,14 @@ class FaultRelay:
 class _Restartable:
     """What the injector calls ``restart`` on when a crashed node comes back."""
 
-    def __init__(self, restart: Callable[[], None] | None) -> None:
+    def __init__(
+        self, restart: Callable[[], None] | None, cycled: Callable[[str], None], role: str
+    ) -> None:
         self._restart = restart
+        self._cycled = cycled
+        self._role = role
 
     def restart(self, unexpected: bool = False) -> None:
         if self._restart is not None:
             self._restart()
+            self._cycled(self._role)

@@ -492,6 +492,15 @@ def _run_over_relay(
     if sub is not None:
         sub.check()
     link_scn, _ = split_faults(scn)
+    if plant == "process" and mode == "lockstep":
+        for j, f in enumerate(link_scn.faults):
+            if withholds_answers(f):
+                raise HilInitializationError(
+                    f"faults[{j}] ({f.kind}) can keep a robot's answer to a tick from the "
+                    "plant; in lockstep the plant waits for every answer, and only a plant in "
+                    "this process can be told by the relay that one will not come: use "
+                    "plant='inprocess'"
+                )
     with contextlib.ExitStack() as stack:
         servers: list[LocalRemoteServer] = []
         buses: list[can.BusABC] = []
@@ -612,6 +621,7 @@ def _run_over_relay(
                 foreign_controllers=not firmware,
                 reply_timeout_s=peer_timeout_s,
                 stop_on_unstable=stop_on_unstable,
+                settled=relay.settled if mode == "lockstep" else None,
             )
         else:
             cfg = {
@@ -692,6 +702,21 @@ def _run_over_relay(
         _telemetry=tel,
         _codec=codec,
     )
+
+
+def withholds_answers(f: Any) -> bool:
+    """Whether a link fault can keep a robot's Sync from it, or its command from the plant."""
+    if f.kind in ("babble", "spoof"):
+        return f.kind == "babble"
+    if f.kind == "crash":
+        return True
+    frames = set(getattr(f, "frames", []) or [])
+    tgt = getattr(f, "target", "")
+    if tgt == "plant":
+        return not frames or "motor_cmd" in frames
+    if f.kind == "duplicate":
+        return False
+    return not frames or "sync" in frames
 
 
 def _open(interface: str, channel: str, bitrate: int | None, buses: list[can.BusABC]) -> can.BusABC:

@@ -2,10 +2,11 @@
 
 The CAN log of a kit run is the wire (frames as their senders sent them, before any
 fault acted on what a node receives). :class:`WireLog` attributes every frame to its
-sender by the DBC (``BO_ … sender``) and to a tick: the frames after ``Sync(k)`` and
-before ``Sync(k+1)`` in log order belong to tick ``k`` (the plant's burst of tick k
-ends with its Sync; the controllers answer it), which holds whatever timestamps a
-third-party sender puts on its frames.
+sender by the DBC (``BO_ … sender``) and to a tick by log order, which holds whatever
+timestamps a third-party sender puts on its frames: the plant's burst of tick ``k`` is
+its supervisor and sensor frames, then ``Sync(k)``, then its status; the controllers
+answer after that ``Sync``. So the supervisor and sensor frames after ``Sync(k-1)``
+belong to tick ``k``, every other frame to the last ``Sync`` before it.
 
 Per robot it keeps the motor commands (mode, wheel torques) and the status frames
 (state, fault flags); for the team the supervisor's commands; for every E2E-protected
@@ -26,6 +27,9 @@ from config import Scenario
 from dbc import Codec, DecodeError, MessageKind, NodeState, SupervisorCommand
 
 K = MessageKind
+
+#: What the plant sends before the Sync of their tick (``PlantNode.begin_tick``, supervisor first).
+BEFORE_SYNC = frozenset({K.SUPERVISOR, K.ODOMETRY, K.FORCE})
 
 
 @dataclass(frozen=True)
@@ -107,7 +111,7 @@ class WireLog:
         bad: list[BadFrame] = []
         by_sender: Counter[str] = Counter()
         unknown: Counter[int] = Counter()
-        tick = 0
+        last_sync: int | None = None
         frames = 0
         with can.LogReader(str(path)) as reader:
             for msg in reader:
@@ -126,6 +130,10 @@ class WireLog:
                     continue
                 sender = senders.get(aid, "?")
                 by_sender[sender] += 1
+                if last_sync is None:
+                    tick = 0
+                else:
+                    tick = last_sync + 1 if kind in BEFORE_SYNC else last_sync
                 ok = len(data) == codec.dlc(kind) and (
                     not codec.is_protected(kind) or codec.verify_crc(aid, data)
                 )
@@ -135,7 +143,7 @@ class WireLog:
                     continue
                 values = codec.decode(aid, data).values
                 if aid == sync_id:
-                    tick = int(values["Tick"])
+                    last_sync = int(values["Tick"])
                 elif aid in cmd_ids:
                     cmds[cmd_ids[aid]].append(
                         (tick, int(values["Mode"]), float(values["TorqueRight"]),
