@@ -419,3 +419,25 @@ def test_the_fixtures_as_a_user_sees_them(pytester: pytest.Pytester) -> None:
     res = pytester.runpytest_subprocess("-p", "no:pvfc_hil", "-p", "no:cacheprovider")
     res.assert_outcomes(errors=2)
     res.stdout.fnmatch_lines(["*fixture 'hil_bus' not found*"])
+
+
+def test_hil_controller_takes_a_users_command_and_rejects_a_bad_one(
+    pytester: pytest.Pytester,
+) -> None:
+    """``--hil-controller CMD`` becomes the controller a test gets when it names none; a
+    placeholder the kit does not know is an error of that test, naming it, before any run."""
+    pytester.makepyfile(
+        test_ctrl="""
+        import hil
+
+        def test_it(hil_controller):
+            assert isinstance(hil_controller, hil.Subprocess)
+            argv = hil_controller.argv({"robot": "2", "channel": "vcan7", "ready_file": "r"})
+            assert argv == ["my_ecu", "--id", "2", "--can", "vcan7", "--ready", "r"]
+        """
+    )
+    cmd = "my_ecu --id {robot} --can {channel} --ready {ready_file}"
+    pytester.runpytest_subprocess("--hil-controller", cmd).assert_outcomes(passed=1)
+    res = pytester.runpytest_subprocess("--hil-controller", "my_ecu --id {robto} {ready_file}")
+    res.assert_outcomes(errors=1)
+    res.stdout.fnmatch_lines(["*unknown placeholder {robto}*allowed: {robot}*"])
