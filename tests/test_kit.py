@@ -129,6 +129,8 @@ def test_a_python_object_and_the_same_object_as_a_process_give_the_same_run(
     assert pa == pb
     assert_same_metrics(a.summary, b.summary)
     assert a.summary["r1_max_abs_torque_Nm"] > 0.0  # it drove
+    # decoded foreign frames are counted at our firmware's decoders: not measured here
+    assert a.summary["foreign_frames_decoded"] is None is b.summary["foreign_frames_decoded"]
 
 
 def test_a_robot_sharing_its_bus_cannot_be_the_target_of_a_fault() -> None:

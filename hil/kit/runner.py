@@ -665,6 +665,9 @@ def _run_over_relay(
     else:
         summary = json.loads(summary_path.read_text(encoding="utf-8"))
         tel = None
+        if not firmware:
+            # counted at our firmware's decoders only; a third party's are not ours to count
+            summary["foreign_frames_decoded"] = None
     summary["faults_injected"] = relay.report()["faults"] + plant_side["device_faults"]
     write_json(summary_path, summary)
     if plots:

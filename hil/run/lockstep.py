@@ -190,8 +190,10 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
         "plant": dict(plant.counters.rejected)
     }
     # measured at each node's decoders (frames of another robot that reached one): must be 0
-    # (a node that is not the firmware's has no such counter: not measured)
-    summary["foreign_frames_decoded"] = sum(nd.counters.foreign_decoded for _, nd in ours)
+    # (a node that is not the firmware's has no such counter: not measured, None)
+    summary["foreign_frames_decoded"] = (
+        sum(nd.counters.foreign_decoded for _, nd in ours) if ours else None
+    )
     res = RunResult(summary, tel, nodes, plant, sent, recorder.count, wall)
     res.supervisor = list(ticker.supervisor.history)
     if out is not None:
