@@ -25,7 +25,6 @@ command after every ``Sync`` (``reply timeout``), so a node must answer each ``S
 from __future__ import annotations
 
 import shlex
-import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
@@ -206,10 +205,6 @@ class OnBus:
 
 #: Everything that can be under test.
 ControllerSpec = Firmware | PythonController | Subprocess | OnBus
-
-
-def python_executable() -> str:
-    return sys.executable
 
 
 def _substitute(arg: str, values: Mapping[str, str]) -> str:
