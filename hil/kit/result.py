@@ -72,7 +72,8 @@ class RobotReport:
     final_state : str or None
         The last ``R{i}_Status.State`` on the wire (``None``: it never sent one).
     final_faults : tuple of str
-        The fault flags of its last status (``firmware_model.faults.FaultFlag`` names).
+        The fault flags of its last status, named as this project's firmware defines the
+        bits (``firmware_model.faults.FaultFlag``); a third party may mean others.
     first_stop_report_s : float or None
         When it first reported SAFE_STOP or FAULT (s).
     commands : int
