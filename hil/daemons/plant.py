@@ -49,7 +49,7 @@ import functools
 import logging
 import math
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -57,7 +57,7 @@ import can
 import numpy as np
 
 from config import Scenario
-from dbc import Codec, MessageKind
+from dbc import Codec, MessageKind, SupervisorCommand
 from dbc import load_file as load_dbc
 from firmware_model.bus import BusPort
 from firmware_model.daemon_base import DaemonBase, DaemonOptions
@@ -69,6 +69,7 @@ from hil.daemons.heartbeats import HeartbeatWatch
 from hil.daemons.lockstep_wait import LockstepWait
 from hil.daemons.merge import run_fields
 from hil.daemons.ports import PortGroup
+from hil.emulator.node import PlantNode
 from hil.errors import HilInitializationError
 from hil.run.bus import bus_layout
 from hil.run.lockstep import PlantTicker
@@ -95,6 +96,21 @@ class PlantOptions(DaemonOptions):
     stop_on_unstable : bool
         End the run when the online instability monitor trips (its energy
         check uses the bus-derived Σk_i).
+    on_tick : callable, optional
+        ``on_tick(k, plant_node)`` after tick ``k``'s frames are sent (as
+        ``RunOptions.on_tick`` of the in-process run: device faults, probes).
+    supervisor_script : sequence of (float, SupervisorCommand)
+        Scripted operator commands of the team supervisor.
+    foreign_controllers : bool
+        The controllers are not this project's firmware: until a robot's first
+        ``R{i}_Status`` its energy counts as 0 J and its state as unknown (NaN),
+        instead of a fresh firmware node's values.
+    settled : callable, optional
+        Lockstep: ``settled(k, i)`` says robot ``i``'s (0-based) answer to tick ``k``
+        will not come (``LockstepWait``): a fault-injecting relay withheld it.
+    shutdown_timeout_s : float, optional
+        Lockstep: longest wait for the controllers' shutdown frames after the last
+        tick (s; default ``reply_timeout_s``).
     """
 
     error = HilInitializationError
@@ -103,6 +119,11 @@ class PlantOptions(DaemonOptions):
     reply_timeout_s: float = 0.5
     startup_timeout_s: float = 10.0
     stop_on_unstable: bool = True
+    on_tick: Callable[[int, PlantNode], None] | None = None
+    supervisor_script: Sequence[tuple[float, SupervisorCommand]] = ()
+    foreign_controllers: bool = False
+    settled: Callable[[int, int], bool] | None = None
+    shutdown_timeout_s: float | None = None
 
     def check(self) -> None:
         super().check()
@@ -110,6 +131,10 @@ class PlantOptions(DaemonOptions):
             v = getattr(self, name)
             if not v > 0:
                 raise HilInitializationError(f"{name} = {v}: must be > 0 s")
+        if self.shutdown_timeout_s is not None and not self.shutdown_timeout_s > 0:
+            raise HilInitializationError(
+                f"shutdown_timeout_s = {self.shutdown_timeout_s}: must be > 0 s"
+            )
 
 
 class PlantDaemon(DaemonBase):
@@ -156,7 +181,7 @@ class PlantDaemon(DaemonBase):
                 f"plant: {len(self.buses)} bus(es) given, {scn.name} has {self.layout.n} "
                 f"({names}): one open bus per bus, in that order"
             )
-        self.ticker = PlantTicker(scn, codec)
+        self.ticker = PlantTicker(scn, codec, supervisor_script=self.opts.supervisor_script)
         self.plant = self.ticker.plant
         self.n = n = scn.n_robots
         self.T_s = scn.timing.T_s
@@ -176,6 +201,8 @@ class PlantDaemon(DaemonBase):
             )
             for i in range(n)
         ]  # fmt: skip
+        if self.opts.foreign_controllers:
+            self.bus_rows = [r._replace(qF_dot=NAN, k_J=0.0, state=NAN) for r in self.bus_rows]
         self.events: list[dict[str, Any]] = []
         # a robot's motors go off when its heartbeat is gone for HEARTBEAT_MISSES Status
         # cycles and longer than its own motor watchdog (which would cut them anyway)
@@ -186,7 +213,14 @@ class PlantDaemon(DaemonBase):
         )
         status_every = max(1, round(codec.cycle_time_s(K.STATUS) / self.T_s))  # as nodes send
         self.wait = LockstepWait(
-            n, status_every, self._recv, self.opts.clock, self.opts.poll_s, self.stop, self.events
+            n,
+            status_every,
+            self._recv,
+            self.opts.clock,
+            self.opts.poll_s,
+            self.stop,
+            self.events,
+            settled=self.opts.settled,
         )
         self.superseded = [0] * n  # realtime: commands replaced by a newer one in the same period
         self.lost_ticks = 0  # realtime: ticks integrated without frames (skipped deadlines)
@@ -269,6 +303,8 @@ class PlantDaemon(DaemonBase):
                 self.end_reason = "stopped"
                 return
             self._send(self.ticker.supervisor_frames(k) + self.ticker.sensor_frames(k))
+            if o.on_tick is not None:
+                o.on_tick(k, self.plant)
             last = k == self.ticker.n_ticks - 1
             cmds = self.plant.commands_this_tick  # a fresh list every tick
             self.wait.commands(k, cmds, o.startup_timeout_s if k == 0 else o.reply_timeout_s, last)
@@ -277,7 +313,8 @@ class PlantDaemon(DaemonBase):
                 return
         self.end_reason = "completed"
         status_ids = {sid: i for sid, (i, _) in self._status.items()}
-        self.wait.shutdown_frames(self._cmd_ids, status_ids, o.reply_timeout_s)
+        wait_s = o.shutdown_timeout_s if o.shutdown_timeout_s is not None else o.reply_timeout_s
+        self.wait.shutdown_frames(self._cmd_ids, status_ids, wait_s)
 
     def _run_realtime(self) -> None:
         o = self.opts
@@ -315,6 +352,8 @@ class PlantDaemon(DaemonBase):
             # those ticks are integrated, their frames are lost
             while j < min(tick.index, n_ticks):
                 self.ticker.sensor_frames(j)
+                if o.on_tick is not None:
+                    o.on_tick(j, self.plant)
                 self.lost_ticks += 1
                 if self._end_tick(j):
                     return False
@@ -330,6 +369,8 @@ class PlantDaemon(DaemonBase):
             if j % timing_every == 0:
                 out.append(self._timing_frame(j * T))
             self._send(out, o.wall())
+            if o.on_tick is not None:
+                o.on_tick(j, self.plant)
             state["j"] = j + 1
             return not self._end_tick(j)
 
@@ -378,6 +419,7 @@ class PlantDaemon(DaemonBase):
             "robots": {
                 f"r{i + 1}": {
                     "reply_timeouts": w.reply_timeouts[i],
+                    "answers_withheld_by_relay": w.excused[i],
                     "superseded_commands": self.superseded[i],
                     "heartbeat_lost_at_end": self.heartbeats.lost[i],
                     "watchdog_trips": drivers[i].watchdog_trips,
@@ -393,6 +435,7 @@ class PlantDaemon(DaemonBase):
             "supervisor_stop": None
             if sup.stopped_at is None
             else {"at_s": sup.stopped_at, "reason": sup.reason},
+            "supervisor": list(sup.history),
             # realtime: plant time + t0 is the monotonic clock of the loops' stalls
             "t0_monotonic_s": self._t0 if self.opts.mode == "realtime" else None,
         }

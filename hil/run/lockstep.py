@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,7 +30,7 @@ from typing import Any
 import can
 
 from config import Scenario
-from dbc import Codec, MessageKind
+from dbc import Codec, MessageKind, SupervisorCommand
 from dbc import load_file as load_dbc
 from firmware_model.bus import can_filters, drain, open_bus
 from firmware_model.node import ControllerNode
@@ -79,13 +79,22 @@ class RunOptions:
     realtime: bool = False
     #: with ``realtime``: SCHED_FIFO priority (None: default policy)
     rt_priority: int | None = None
+    #: the controller nodes: ``(scenario, robot, codec) -> node`` (default: the firmware's
+    #: :class:`~firmware_model.node.ControllerNode`). Any object with the node protocol
+    #: (``receive(msg, now) -> tick | None``, ``step(t) -> frames``) will do; for one that
+    #: is not a ControllerNode the telemetry's ``r{i}_k_J``/``r{i}_state`` are what its
+    #: ``R{i}_Status`` says (energy 0 J, state NaN before its first status) and its
+    #: estimates are NaN.
+    node_factory: Callable[[Scenario, int, Codec], Any] | None = None
+    #: scripted operator commands of the team supervisor: ``(t_s, SupervisorCommand)``
+    supervisor_script: Sequence[tuple[float, SupervisorCommand]] = ()
 
 
 @dataclass
 class RunResult:
     summary: dict[str, Any]
     telemetry: Telemetry
-    nodes: list[ControllerNode]
+    nodes: list[Any]
     plant: PlantNode
     frames_sent: int
     frames_recorded: int
@@ -93,6 +102,8 @@ class RunResult:
     files: dict[str, str] = field(default_factory=dict)
     #: the team supervisor of the run (``stopped_at``, ``reason``: who stopped the team, when)
     supervisor: Supervisor | None = None
+    #: every change of the team supervisor's command: ``{"t_s", "command", "reason"}``
+    supervisor_history: list[dict[str, Any]] = field(default_factory=list)
 
 
 def run_channels(scn: Scenario, opts: RunOptions) -> list[str | None]:
@@ -116,10 +127,13 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
     codec = opts.codec or load_dbc()
     channels = run_channels(scn, opts)
     layout = bus_layout(scn, codec)
-    ticker = PlantTicker(scn, codec, telemetry_every=opts.telemetry_every)
+    ticker = PlantTicker(
+        scn, codec, telemetry_every=opts.telemetry_every, supervisor_script=opts.supervisor_script
+    )
     plant = ticker.plant
     n_ticks = ticker.n_ticks
-    nodes = [ControllerNode(scn, i + 1, codec) for i in range(scn.n_robots)]
+    make = opts.node_factory or ControllerNode
+    nodes: list[Any] = [make(scn, i + 1, codec) for i in range(scn.n_robots)]
     out = opts.out_dir
     log_path = out / opts.log_name if out is not None else None
     mon = ticker.monitor
@@ -144,9 +158,10 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
             buses.append(pb)
             plant_buses.append(pb)
         ctrl_buses = []
-        for nd in nodes:
-            ch = channels[layout.bus_of(nd.robot)]
-            cb = wrap(f"r{nd.robot}", open_bus(opts.interface, ch, can_filters=nd.can_filters))
+        for i, nd in enumerate(nodes):
+            ch = channels[layout.bus_of(i + 1)]
+            filters = getattr(nd, "can_filters", None)
+            cb = wrap(f"r{i + 1}", open_bus(opts.interface, ch, can_filters=filters))
             buses.append(cb)
             ctrl_buses.append(cb)
         if opts.realtime:
@@ -176,9 +191,8 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
             for bi, pb in enumerate(plant_buses):
                 for msg in drain(pb):
                     plant.receive(msg, bi)
-            u = plant.plant.velocity
-            e_aug = sum(nd.controller.energy(u[0], u[1]) for nd in nodes)
-            ticker.end_tick(k, [node_row(nd) for nd in nodes], e_aug)
+            rows, e_aug = _node_rows(nodes, plant)
+            ticker.end_tick(k, rows, e_aug)
             for bi, mbus in enumerate(monitors):
                 for msg in drain(mbus):
                     recorder.write(msg, bi)
@@ -208,14 +222,19 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
     summary["frames_recorded"] = recorder.count
     summary["buses"] = bus_summary(layout, per_bus)
     summary["wall_time_s"] = wall
-    summary["rejected_frames"] = {f"r{nd.robot}": dict(nd.counters.rejected) for nd in nodes} | {
+    ours = [(i + 1, nd) for i, nd in enumerate(nodes) if isinstance(nd, ControllerNode)]
+    summary["rejected_frames"] = {f"r{r}": dict(nd.counters.rejected) for r, nd in ours} | {
         "plant": dict(plant.counters.rejected)
     }
     # measured at each node's decoders (frames of another robot that reached one): must be 0
-    summary["foreign_frames_decoded"] = sum(nd.counters.foreign_decoded for nd in nodes)
+    # (a node that is not the firmware's has no such counter: not measured, None)
+    summary["foreign_frames_decoded"] = (
+        sum(nd.counters.foreign_decoded for _, nd in ours) if ours else None
+    )
     res = RunResult(
         summary, tel, nodes, plant, sent, recorder.count, wall, supervisor=ticker.supervisor
     )
+    res.supervisor_history = list(ticker.supervisor.history)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         tel.write_csv(out / "telemetry.csv")
@@ -240,6 +259,31 @@ def bus_summary(layout: BusLayout, recorded: list[int]) -> dict[str, dict[str, A
     }
 
 
+def _node_rows(nodes: list[Any], plant: PlantNode) -> tuple[list[NodeRow], float]:
+    """Per robot the node's telemetry values, and Σ k_i at the true object velocity (J).
+
+    A firmware node reports itself; any other node is known by its ``R{i}_Status``.
+    """
+    u = plant.plant.velocity
+    rows = []
+    e_aug = 0.0
+    for i, nd in enumerate(nodes):
+        if isinstance(nd, ControllerNode):
+            rows.append(node_row(nd))
+            e_aug += nd.controller.energy(u[0], u[1])
+            continue
+        k = plant.ctrl_aug_energy[i]
+        st = plant.ctrl_state[i]
+        rows.append(
+            NodeRow(
+                math.nan, math.nan, math.nan, math.nan, math.nan, math.nan,
+                0.0 if k is None else k, math.nan if st is None else float(st),
+            )
+        )  # fmt: skip
+        e_aug += 0.0 if k is None else k
+    return rows, e_aug
+
+
 class PlantTicker:
     """The plant's side of a run, one tick at a time.
 
@@ -259,9 +303,18 @@ class PlantTicker:
         The bus contract.
     telemetry_every : int
         Record every n-th tick.
+    supervisor_script : sequence of (float, SupervisorCommand)
+        Scripted operator commands of the team supervisor
+        (:class:`~hil.emulator.supervisor.Supervisor`).
     """
 
-    def __init__(self, scn: Scenario, codec: Codec, telemetry_every: int = 1) -> None:
+    def __init__(
+        self,
+        scn: Scenario,
+        codec: Codec,
+        telemetry_every: int = 1,
+        supervisor_script: Sequence[tuple[float, SupervisorCommand]] = (),
+    ) -> None:
         self.scn = scn
         self.T_s = T = scn.timing.T_s
         self.n_ticks = round(scn.duration_s / T)
@@ -269,7 +322,7 @@ class PlantTicker:
         self.every = max(telemetry_every, 1)
         self.telemetry = Telemetry(scn.n_robots, self.n_ticks // self.every + 1)
         self.monitor = make_monitor(scn)
-        self.supervisor = Supervisor(scn, codec)
+        self.supervisor = Supervisor(scn, codec, supervisor_script)
         self._phi_target = orientation_task(scn).target
 
     def supervisor_frames(self, k: int) -> list[can.Message]:
