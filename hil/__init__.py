@@ -87,11 +87,13 @@ _EXPORTS = {
     "assert_no_bad_crc": "hil.kit.requirements",
     "assert_path_excursion": "hil.kit.requirements",
     "assert_safe_stop": "hil.kit.requirements",
+    "assert_safety_goals": "hil.kit.requirements",
     "check_commands_within_limits": "hil.kit.requirements",
     "check_converged": "hil.kit.requirements",
     "check_no_bad_crc": "hil.kit.requirements",
     "check_path_excursion": "hil.kit.requirements",
     "check_safe_stop": "hil.kit.requirements",
+    "check_safety_goals": "hil.kit.requirements",
 }
 
 __all__ = [
@@ -118,11 +120,13 @@ __all__ = [
     "assert_no_bad_crc",
     "assert_path_excursion",
     "assert_safe_stop",
+    "assert_safety_goals",
     "check_commands_within_limits",
     "check_converged",
     "check_no_bad_crc",
     "check_path_excursion",
     "check_safe_stop",
+    "check_safety_goals",
     "load_scenario",
     "run_scenario",
 ]

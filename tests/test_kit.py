@@ -443,3 +443,26 @@ def test_hil_controller_takes_a_users_command_and_rejects_a_bad_one(
     res = pytester.runpytest_subprocess("--hil-controller", "my_ecu --id {robto} {ready_file}")
     res.assert_outcomes(errors=1)
     res.stdout.fnmatch_lines(["*unknown placeholder {robto}*allowed: {robot}*"])
+
+
+# ---------------------------------------------------------------- safety goals (issue 12)
+def test_the_safety_goals_assertion_passes_our_firmware_and_fails_a_slow_configuration(
+    tmp_path: Path,
+) -> None:
+    """Robot 1 loses its force sensor at 2 s. Our firmware as shipped keeps every goal; the
+    issue's slow configuration (a 100-cycle hold budget) keeps the drives going for 200 ms,
+    past seed_circle's 100 ms FTTI: the kit's assertion fails naming SG1."""
+    fault = ["drop:target=r1,frames=force,probability=1,start_s=2"]
+    ok = hil.run_scenario(_circle(3.0), faults=fault, out_dir=tmp_path / "ok")
+    hil.assert_safety_goals(ok)
+    verdict = hil.check_safety_goals(ok)
+    assert [f.metric.split()[0] for f in verdict.findings] == ["SG1", "SG2", "SG3", "SG4"]
+    slow = hil.load_scenario(
+        CIRCLE, {"controller.safety.hold_cycles": 100}, duration_s=3.0, faults=fault
+    )
+    res = hil.run_scenario(slow, out_dir=tmp_path / "slow")
+    with pytest.raises(hil.RequirementError, match=r"SG1 onset_to_all_drives_safe_ms") as e:
+        hil.assert_safety_goals(res)
+    assert "VIOLATED" in str(e.value) and str(res.paths.can_log) in str(e.value)
+    failed = [f.metric for f in e.value.verdict.failures]
+    assert failed[0].startswith("SG1")

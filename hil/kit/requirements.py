@@ -517,6 +517,109 @@ def assert_no_bad_crc(result: HilResult) -> None:
     assert_meets(result, check_no_bad_crc(result))
 
 
+def check_safety_goals(result: HilResult, *, after_s: float | None = None) -> Verdict:
+    """The team kept to the scenario's ``safety_goals`` (issue 12) after the fault at ``after_s``.
+
+    Each goal is judged on the plant's truth and the wire, as the fault campaign judges:
+
+    * SG1 FTTI: from the onset to every robot's wheels stopped driving for good
+      (:meth:`HilResult.fault_response`; never = missed);
+    * SG2 excursion: the object's largest distance from its path after the onset;
+    * SG3 energy: the largest rise of the plant's kinetic energy above its value at the
+      onset (what the drives put into the motion; friction is not in it);
+    * SG4 torque: the largest wheel torque any robot commanded on the wire, whole run.
+
+    Raises
+    ------
+    HilInitializationError
+        The scenario declares no ``safety_goals``.
+    ValueError
+        No ``after_s`` and neither a fault nor a scripted stop in the run.
+    """
+    from hil.analysis.safety import goal_limit, require_goals
+
+    goals = require_goals(result.scenario)
+    t0 = after_s if after_s is not None else _onset(result)
+    fr = result.fault_response(t0)
+    out: list[Finding] = []
+    ftti = goal_limit(goals, "ftti_ms")
+    safe = fr.team_safe_s
+    ms = None if safe is None else (safe - t0) * 1e3
+    out.append(
+        Finding(
+            "team",
+            "SG1 onset_to_all_drives_safe_ms",
+            "never" if ms is None else _num(ms),
+            f"<= {_num(ftti)} ms",
+            ms is not None and ms <= ftti + 1e-9,
+            None if ms is not None and ms <= ftti + 1e-9 else t0 + ftti * 1e-3,
+            "every robot stopped driving" if ms is not None else "a robot never stopped",
+        )
+    )
+    lim = goal_limit(goals, "max_excursion_m")
+    exc = fr.max_excursion_m
+    out.append(
+        Finding(
+            "object",
+            "SG2 max_excursion_mm",
+            _num(exc * 1e3),
+            f"<= {_num(lim * 1e3)} mm",
+            exc <= lim,  # NaN (a diverged plant) misses
+            fr.max_excursion_at_s,
+            "largest distance from the path after the onset",
+        )
+    )
+    tel = result.telemetry
+    t = tel.col("t_s")
+    ke = tel.col("KE_plant_J")
+    after = t >= t0 - 1e-12
+    if after.any():
+        rise_i = int(np.nanargmax(ke[after])) if np.isfinite(ke[after]).any() else 0
+        rise = float(ke[after][rise_i] - ke[after][0])
+        rise_t: float | None = float(t[after][rise_i])
+    else:
+        rise, rise_t = math.nan, None
+    lim = goal_limit(goals, "max_energy_J")
+    out.append(
+        Finding(
+            "team",
+            "SG3 kinetic_energy_rise_J",
+            _num(rise),
+            f"<= {_num(lim)} J",
+            rise <= lim,
+            rise_t,
+            "the plant's kinetic energy above its value at the onset",
+        )
+    )
+    lim = goal_limit(goals, "torque_limit_Nm")
+    worst, who, when = 0.0, "", None
+    for i, rw in enumerate(result.wire.robots, start=1):
+        if rw.cmd_torque.size:
+            j = int(np.argmax(np.max(np.abs(rw.cmd_torque), axis=1)))
+            v = float(np.max(np.abs(rw.cmd_torque[j])))
+            if v > worst:
+                worst, who, when = v, f"r{i}", float(rw.cmd_tick[j]) * result.T_s
+    out.append(
+        Finding(
+            who or "team",
+            "SG4 max_commanded_torque_Nm",
+            _num(worst),
+            f"<= {_num(lim)} N·m",
+            worst <= lim + 1e-12,
+            when,
+            "the largest wheel torque commanded on the wire",
+        )
+    )
+    return Verdict(
+        f"the team kept to {result.scenario.name}'s safety goals after t = {t0:.3f} s", tuple(out)
+    )
+
+
+def assert_safety_goals(result: HilResult, *, after_s: float | None = None) -> None:
+    """Raise :class:`RequirementError` unless :func:`check_safety_goals` passes."""
+    assert_meets(result, check_safety_goals(result, after_s=after_s))
+
+
 def _num(x: object) -> str:
     if x is None:
         return "n/a"
