@@ -62,7 +62,8 @@ controller:
   virtual_mass_kg: 30.0
   rot_comp: absorb
   observer_gain_per_s: 50.0
-  orientation: {task: radial, K_p: 4.0, K_v: 4.0}
+  # K_i: integral action against the friction torque at speed (issue 10 §4; see seed_circle)
+  orientation: {task: radial, K_p: 4.0, K_v: 4.0, K_i: 2.0, integral_limit_radps2: 0.5}
   model_error:
     friction_compensation: 0.95
   safety:

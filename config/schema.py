@@ -140,6 +140,38 @@ class RobotInitial(_Model):
     castor_rad: Annotated[float, _f(-math.pi, math.pi)] = 0.0
 
 
+class StartBelief(_Model):
+    """Where the firmware believes robot i starts, relative to where it really stands.
+
+    The plant starts at the task set-up's pose; the firmware's odometry starts at that
+    pose plus these offsets (a robot placed by hand: issue 10 §2). World frame.
+    """
+
+    dx_m: Annotated[float, _f(-1.0, 1.0)] = 0.0
+    dy_m: Annotated[float, _f(-1.0, 1.0)] = 0.0
+    dheading_rad: Annotated[float, _f(-math.pi, math.pi)] = 0.0
+
+
+class PoseSensorCfg(_Model):
+    """An absolute pose sensor of robot i (overhead camera, UWB, lidar localisation).
+
+    It measures the true axle-centre pose at capture time and sends ``R{i}_Pose`` to
+    controller i ``latency_ms`` later (the frame's AgeMs). In lockstep the capture
+    period and the latency are whole control ticks (rounded).
+
+    * ``rate_hz``: 10–50 Hz, what such systems deliver (the DBC's 33 ms nominal).
+    * ``latency_ms``: capture → transmit; ≤ 250 ms, the range of ``AgeMs``.
+    * ``noise_std_m`` / ``noise_std_rad``: white Gaussian noise on x, y and heading.
+    * ``dropout_probability``: a capture that yields no fix (occlusion), no frame sent.
+    """
+
+    rate_hz: Annotated[float, _f(10.0, 50.0)] = 30.0
+    latency_ms: Annotated[float, _f(0.0, 250.0)] = 30.0
+    noise_std_m: Annotated[float, _f(0.0, 1.0)] = 0.005
+    noise_std_rad: Annotated[float, _f(0.0, 0.5)] = 0.0087
+    dropout_probability: Annotated[float, _f(0.0, 0.9)] = 0.0
+
+
 class Robot(_Model):
     body: Body
     friction: Friction = Friction()
@@ -148,6 +180,8 @@ class Robot(_Model):
     joint_encoder: JointEncoder = JointEncoder()
     force_sensor: ForceSensor = ForceSensor()
     initial: RobotInitial = RobotInitial()
+    start_belief: StartBelief = StartBelief()
+    pose_sensor: PoseSensorCfg | None = None
 
 
 # ------------------------------------------------------------ controller
@@ -159,10 +193,22 @@ class PVFCCfg(_Model):
 
 
 class OrientationCfg(_Model):
+    """Orientation loop (design §4 step 6) with optional integral action (issue 10 §4).
+
+    * ``K_i`` (1/s³): integral of the φ error; removes the steady error the uncompensated
+      friction of the outer and inner robot leaves at speed. 0 = the seeds' PD.
+    * ``integral_limit_radps2``: anti-windup clamp on the integral's share of a_φ (rad/s²):
+      it must cover the torque a friction mismatch puts on the object (seed_circle at
+      0.3 m/s: ≈ 0.06 rad/s²), and bounds what robots with inconsistent φ estimates can
+      wind up against each other through the object (σ I a / |r| per robot).
+    """
+
     task: Literal["radial", "constant"] = "radial"
     phi_rad: Annotated[float, _f(-100.0, 100.0)] = 0.0
     K_p: Annotated[float, _f(0.0, 1e4)] = 4.0
     K_v: Annotated[float, _f(0.0, 1e4)] = 4.0
+    K_i: Annotated[float, _f(0.0, 1e4)] = 0.0
+    integral_limit_radps2: Annotated[float, _f(0.0, 1e3, gt=True)] = 0.5
 
 
 class InternalForceCfg(_Model):
@@ -178,6 +224,28 @@ class ModelError(_Model):
     object_mass_scale: Annotated[float, _f(0.1, 10.0)] = 1.0
     object_inertia_scale: Annotated[float, _f(0.1, 10.0)] = 1.0
     friction_compensation: Annotated[float, _f(0.0, 2.0)] = 1.0
+
+
+class LocalizationCfg(_Model):
+    """Fusion of an absolute pose sensor with the odometry (EKF, issue 10 §3).
+
+    * ``wheel_noise_m_sqrt``: odometry noise k: a wheel's travel Δs carries variance
+      k²·|Δs| (the classic differential-drive error model). 0.01 m^½ is 1 cm after 1 m of
+      travel per wheel — the order of a 1 % radius error over a metre.
+    * ``initial_position_std_m`` / ``initial_heading_std_rad``: how well the robot was placed
+      (the start-pose belief's uncertainty; 2 cm and 2° cover a robot placed by hand).
+    * ``gate_chi2``: a fix whose Mahalanobis distance² against the prediction at its capture
+      time exceeds this is implausible and dropped (χ²(3) at 99.99 % is 21.1: one genuine
+      fix in 10⁴ is lost, an outlier or a jump is not fused).
+    * ``history_s``: how far back the filter keeps past states to fuse a delayed fix at its
+      capture time; must exceed the sensor's latency (AgeMs ≤ 250 ms).
+    """
+
+    wheel_noise_m_sqrt: Annotated[float, _f(0.0, 1.0, gt=True)] = 0.01
+    initial_position_std_m: Annotated[float, _f(0.0, 10.0, gt=True)] = 0.02
+    initial_heading_std_rad: Annotated[float, _f(0.0, math.pi, gt=True)] = 0.035
+    gate_chi2: Annotated[float, _f(1.0, 1e6)] = 21.1
+    history_s: Annotated[float, _f(0.01, 5.0)] = 0.3
 
 
 class SafetyCfg(_Model):
@@ -215,6 +283,7 @@ class ControllerCfg(_Model):
     internal_force: InternalForceCfg = InternalForceCfg()
     model_error: ModelError = ModelError()
     safety: SafetyCfg = SafetyCfg()
+    localization: LocalizationCfg = LocalizationCfg()
 
 
 # ----------------------------------------------------------------- field
@@ -260,6 +329,19 @@ class MetricsCfg(_Model):
     #: object spin rates above this are a diverged orientation loop (the seeds'
     #: task turns the object at β v₀ / R ≈ 0.1 rad/s; transients stay < 1 rad/s)
     unstable_spin_radps: Annotated[float, _f(0.0, 1e3, gt=True)] = 2.0
+    #: issue 10: the run after ``approach_s`` is cut into ``contour_window_s`` windows
+    #: (the disturbances and ``recovery_s`` after them left out). When
+    #: ``contour_rms_max_m`` is set, every window's true contour RMS must stay below it and
+    #: the last one within ``contour_growth_max`` × the first (no growth).
+    approach_s: Annotated[float, _f(0.0, 1e4)] = 10.0
+    contour_window_s: Annotated[float, _f(0.1, 1e4)] = 20.0
+    contour_rms_max_m: Annotated[float, _f(0.0, 10.0, gt=True)] | None = None
+    contour_growth_max: Annotated[float, _f(0.0, 100.0, gt=True)] = 1.5
+    #: RMS distance between the robots' object estimates after the approach (m); None:
+    #: reported, not judged
+    disagreement_max_m: Annotated[float, _f(0.0, 10.0, gt=True)] | None = None
+    #: a robot that leaves RUN (SAFE_STOP, FAULT) fails the run, also after the windows
+    require_no_stop: bool = False
 
 
 # ------------------------------------------------------------ gain check

@@ -99,6 +99,13 @@ controller:
     task: radial                 # [seeds] φ_d = atan2(y_o, x_o)
     K_p: 4.0                     # [T1]
     K_v: 4.0                     # [T1]
+    # [issue 10] integral action: the seeds' PD leaves a steady φ error that grows with
+    # speed (0.005 / 0.014 / 0.021 rad at 0.1 / 0.2 / 0.3 m/s: the outer robot's
+    # uncompensated friction is a torque on the rod). K_i = 2 1/s³ puts the closed loop
+    # s³ + 4s² + 4s + 2 at −2.84 and −0.58 ± 0.61j (settles in ≈ 7 s); the gain check
+    # models it (gain margin 18 dB: too little gain destabilises a PID too).
+    K_i: 2.0
+    integral_limit_radps2: 0.5   # anti-windup clamp: ≈ 8× what 0.3 m/s needs
   internal_force:
     F_d_N: 0.0                   # [seeds] F_d = 0
     k_f: 0.0

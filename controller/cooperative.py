@@ -20,7 +20,9 @@ from typing import NamedTuple
 
 from controller.estimation import Estimate, Odometry, SensorSnapshot, object_estimate, wrap
 from controller.fields import CircleField
+from controller.localization import LocalizationParams, PoseFilter
 from controller.observer import AccelerationObserver
+from controller.orientation import IntegralAction
 from controller.pvfc import FlywheelPVFC
 from controller.robot_model import RobotModel
 
@@ -58,10 +60,12 @@ class ObjectModel:
 
 @dataclass(frozen=True, slots=True)
 class OrientationTask:
-    """Orientation PD (design §4 step 6).
+    """Orientation PD (design §4 step 6), with optional integral action (issue 10 §4).
 
     ``mode = "radial"`` keeps the object's x-axis along ``x_o − c``
     (the seeds' task, ``c`` the field centre); ``"constant"`` holds ``phi``.
+    ``K_i`` (1/s³) and ``integral_limit`` (rad/s²): see
+    :class:`controller.orientation.IntegralAction`.
     """
 
     K_p: float
@@ -70,6 +74,8 @@ class OrientationTask:
     phi: float = 0.0
     cx: float = 0.0
     cy: float = 0.0
+    K_i: float = 0.0
+    integral_limit: float = 0.5
 
     def target(self, x_o: float, y_o: float) -> float:
         """φ_d (rad) with the object centre at (x_o, y_o) (m): the task's definition,
@@ -109,6 +115,8 @@ class CooperativeParams:
         Orientation task and gains.
     F_d, k_f : float
         Desired internal force (N) and its feedback gain (−).
+    localization : LocalizationParams or None
+        Fusion of an absolute pose sensor (None: dead reckoning only).
     """
 
     robot: RobotModel
@@ -127,6 +135,7 @@ class CooperativeParams:
     orientation: OrientationTask
     F_d: float = 0.0
     k_f: float = 0.0
+    localization: LocalizationParams | None = None
 
     @property
     def plant_mass(self) -> float:
@@ -158,6 +167,25 @@ class StepResult(NamedTuple):
     phi_ddot_hat: float
 
 
+class _Pending(NamedTuple):
+    """What :meth:`RobotController.applied` needs of the last step (SI units)."""
+
+    v_x: float  # commanded joint force v_i (N), world frame
+    v_y: float
+    xdot: float  # estimated object velocity (m/s)
+    ydot: float
+    qF_dot: float  # flywheel speed the step used
+    tau_F: float  # flywheel torque of the step
+    I_before: float  # the orientation integral before the step advanced it
+    e_phi: float  # the φ error the step integrated (rad)
+    est: Estimate
+
+
+#: Below this fraction of its nominal field speed the flywheel cannot absorb the power of a
+#: limited command (τ_F = −ẋᵀd / q̇_F): the correction is skipped and counted.
+FLYWHEEL_MIN_FRAC = 1e-3
+
+
 class RobotController:
     """Decentralized PVFC controller of one robot.
 
@@ -167,7 +195,14 @@ class RobotController:
         Controller parameters.
     x0, y0, theta0 : float
         Initial pose of the robot's axle centre (m, m, rad): the odometry
-        origin, known from the task set-up.
+        origin, the firmware's belief of where the task set-up put it.
+
+    Attributes
+    ----------
+    flywheel_corrections : int
+        Ticks whose limited command made the flywheel give back the unrealised power.
+    flywheel_skipped : int
+        Ticks where that was impossible (flywheel near rest, see ``FLYWHEEL_MIN_FRAC``).
     """
 
     def __init__(self, params: CooperativeParams, x0: float, y0: float, theta0: float) -> None:
@@ -176,10 +211,12 @@ class RobotController:
             M=params.plant_mass, M_F=params.M_F, E_bar=params.E_bar, gamma=params.gamma
         )
         self._pose0 = (x0, y0, theta0)
-        self.odometry = Odometry(params.robot, x0, y0, theta0)
-        self.observer = AccelerationObserver(params.K_ob, params.T_s)
-        self.qF_dot = params.qF_dot0
-        self._first = True
+        o = params.orientation
+        self.integral = IntegralAction(o.K_i, o.integral_limit, params.T_s)
+        self._qF_min = FLYWHEEL_MIN_FRAC * math.sqrt(2.0 * params.E_bar / params.M_F)
+        self.flywheel_corrections = 0
+        self.flywheel_skipped = 0
+        self.reset()
         s = params.obj
         self._r2 = s.sx * s.sx + s.sy * s.sy
         if not self._r2 > 0.0:
@@ -190,18 +227,34 @@ class RobotController:
     def reset(self) -> None:
         """Back to the initial state (a firmware restart)."""
         x0, y0, th0 = self._pose0
-        self.odometry = Odometry(self.params.robot, x0, y0, th0)
-        self.observer = AccelerationObserver(self.params.K_ob, self.params.T_s)
-        self.qF_dot = self.params.qF_dot0
+        p = self.params
+        filt = (
+            PoseFilter(p.localization, p.robot.half_track, x0, y0, th0)
+            if p.localization is not None
+            else None
+        )
+        self.odometry = Odometry(p.robot, x0, y0, th0, filt)
+        self.observer = AccelerationObserver(p.K_ob, p.T_s)
+        self.qF_dot = p.qF_dot0
+        self.integral.reset()
+        self._pending: _Pending | None = None
         self._first = True
+
+    @property
+    def pose_filter(self) -> PoseFilter | None:
+        """The odometry's pose filter (None without a pose sensor)."""
+        return self.odometry.filter
 
     def energy(self, xdot: float, ydot: float) -> float:
         """Augmented kinetic energy ``k_i`` at object velocity (ẋ, ẏ) (J)."""
         return self.pvfc.energy(xdot, ydot, self.qF_dot)
 
     def estimate(self, snap: SensorSnapshot) -> Estimate:
-        """Update odometry with ``snap`` and return the object estimate (step 1)."""
-        self.odometry.update(snap.odo_t, snap.wheel_right, snap.wheel_left, snap.joint_angle)
+        """Update odometry with ``snap``, fuse its pose fixes, return the object estimate (step 1)."""
+        odo = self.odometry
+        odo.update(snap.odo_t, snap.wheel_right, snap.wheel_left, snap.joint_angle)
+        for fix in snap.poses:
+            odo.correct(fix)
         o = self.params.obj
         return object_estimate(self.odometry, snap.t, o.sx, o.sy, snap.force_x, snap.force_y)
 
@@ -218,11 +271,14 @@ class RobotController:
             self._first = False
         phi_dd = self.observer.update(est.phi_dot)
 
-        # step 5: PVFC on robot i's share of the object, with its own flywheel
+        # step 5: PVFC on robot i's share of the object, with its own flywheel; the
+        # flywheel is integrated as if the command were applied — :meth:`applied` corrects
+        # it when the firmware had to limit the command
         Vx, Vy, Vdx, Vdy = p.field.derivative_along(est.x_o, est.y_o, xd, yd)
-        vax, vay, tauF = self.pvfc.torque(xd, yd, self.qF_dot, Vx, Vy, Vdx, Vdy)
-        k = self.pvfc.energy(xd, yd, self.qF_dot)
-        self.qF_dot += tauF * p.T_s / p.M_F
+        qF = self.qF_dot
+        vax, vay, tauF = self.pvfc.torque(xd, yd, qF, Vx, Vy, Vdx, Vdy)
+        k = self.pvfc.energy(xd, yd, qF)
+        self.qF_dot = qF + tauF * p.T_s / p.M_F
 
         # step 6: orientation as an internal torque pair
         o = p.orientation
@@ -235,7 +291,11 @@ class RobotController:
             phi_d_dot = beta * (dx * Vy - dy * Vx) / rho2 if rho2 > 1e-12 else 0.0
         else:
             phi_d_dot = 0.0
-        a_phi = o.K_v * (phi_d_dot - est.phi_dot) + o.K_p * wrap(phi_d - est.phi)
+        e_phi = wrap(phi_d - est.phi)
+        integ = self.integral
+        a_phi = o.K_v * (phi_d_dot - est.phi_dot) + o.K_p * e_phi + integ.output
+        I_before = integ.I
+        integ.advance(e_phi, limited=False)  # as if applied; :meth:`applied` may undo it
         cphi, sphi = math.cos(est.phi), math.sin(est.phi)
         rx = cphi * p.obj.sx - sphi * p.obj.sy
         ry = sphi * p.obj.sx + cphi * p.obj.sy
@@ -263,6 +323,8 @@ class RobotController:
         else:
             vx -= p.M_v * w2 * rx
             vy -= p.M_v * w2 * ry
+
+        self._pending = _Pending(vx, vy, xd, yd, qF, tauF, I_before, e_phi, est)
 
         # step 3: minor loop — the joint becomes a point mass M_v pushed by v − λ
         h = m.joint_offset
@@ -292,3 +354,65 @@ class RobotController:
             phi_d=phi_d,
             phi_ddot_hat=phi_dd,
         )
+
+    def joint_force(self, tau_right: float, tau_left: float, est: Estimate) -> tuple[float, float]:
+        """The joint force v_i (N, world) that wheel torques (N·m) realise: step 3 inverted.
+
+        The minor loop maps v_i affinely to the wheel torques (``τ = B⁻¹(Ĥ J⁻¹(v − λ)/M_v
+        + …)``, ``J`` invertible since h ≠ 0); this is that map's inverse with the same
+        estimate, so ``joint_force(*step(...)[:2], est)`` returns the commanded v_i.
+        """
+        m = self.params.robot
+        M_v = self.params.M_v
+        h = m.joint_offset
+        c, s = math.cos(est.theta), math.sin(est.theta)
+        v, w = est.v, est.omega
+        lx, ly = est.lambda_x, est.lambda_y
+        tr, tl = tau_right, tau_left
+        if m.viscous_friction or m.coulomb_friction:
+            w_r, w_l = m.wheel_speeds(v, w)
+            tr -= m.friction_torque(w_r)
+            tl -= m.friction_torque(w_l)
+        r, b = m.wheel_radius, m.half_track
+        F = (tr + tl) / r
+        T = b * (tr - tl) / r
+        m11, m22 = m.H
+        f1, f2 = m.bias_force(v, w)
+        vdot = (F - f1 - (c * lx + s * ly)) / m11
+        wdot = (T - f2 - h * (-s * lx + c * ly)) / m22
+        qx = c * vdot - s * h * wdot  # p̈ − J̇ζ = J ζ̇
+        qy = s * vdot + c * h * wdot
+        return (
+            M_v * (qx + (w * v * -s - h * w * w * c)) + lx,
+            M_v * (qy + (w * v * c - h * w * w * s)) + ly,
+        )
+
+    def applied(self, tau_right: float, tau_left: float, limited: bool) -> None:
+        """The firmware's limited command of the last step (N·m); ``limited``: it was clipped.
+
+        Flywheel (issue 10 §4): the step integrated ``τ_F`` for the commanded PVFC force
+        ``v_a``. What the wheels realise is ``v_app`` (:meth:`joint_force`); the deficit
+        ``d = v_app − v_cmd`` is taken from PVFC's share (the orientation and
+        internal-force terms are not passive anyway), and the flywheel torque becomes
+        ``τ_F − ẋᵀd / q̇_F`` — so ``ẋᵀ(v_a + d) + q̇_F τ_F' = 0`` holds for what is
+        actually applied and Σk changes only by external work. Orientation integral:
+        conditional integration (:class:`~controller.orientation.IntegralAction`).
+        """
+        pend = self._pending
+        self._pending = None
+        if pend is None or not limited:
+            return
+        if not (math.isfinite(tau_right) and math.isfinite(tau_left)):
+            return
+        self.integral.I = pend.I_before
+        self.integral.advance(pend.e_phi, limited=True)
+        vx, vy = self.joint_force(tau_right, tau_left, pend.est)
+        power = pend.xdot * (vx - pend.v_x) + pend.ydot * (vy - pend.v_y)
+        qF = pend.qF_dot
+        if abs(qF) < self._qF_min:
+            self.flywheel_skipped += 1
+            return
+        p = self.params
+        tau_F = pend.tau_F - power / qF
+        self.qF_dot = qF + tau_F * p.T_s / p.M_F
+        self.flywheel_corrections += 1

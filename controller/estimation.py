@@ -13,6 +13,7 @@ from typing import NamedTuple, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.localization import PoseFilter, PoseFix
 from controller.robot_model import RobotModel
 
 TWO_PI = 2.0 * math.pi
@@ -44,6 +45,9 @@ class SensorSnapshot(NamedTuple):
         ψ_i, object angle relative to the robot heading (rad).
     force_x, force_y : float
         Force the object exerts on the robot at the joint, robot frame (N).
+    poses : tuple of PoseFix
+        Absolute pose fixes received since the last tick, oldest first (none without a
+        pose sensor); each carries its capture time.
     """
 
     t: float
@@ -53,6 +57,7 @@ class SensorSnapshot(NamedTuple):
     joint_angle: float
     force_x: float
     force_y: float
+    poses: tuple[PoseFix, ...] = ()
 
 
 class Estimate(NamedTuple):
@@ -80,6 +85,10 @@ class Odometry:
     integration); position integrates with the mid-point heading.
     Velocities are the averages over the last sample interval. Between
     samples (a held stream) :meth:`at` predicts with those velocities.
+
+    With a :class:`~controller.localization.PoseFilter` (``pose_filter``) the pose
+    increments go through the filter (the same arithmetic) and :meth:`correct` fuses
+    absolute fixes; without one it is pure dead reckoning.
     """
 
     __slots__ = (
@@ -87,6 +96,7 @@ class Odometry:
         "_t",
         "_wl",
         "_wr",
+        "filter",
         "model",
         "omega",
         "psi",
@@ -98,12 +108,20 @@ class Odometry:
         "y",
     )
 
-    def __init__(self, model: RobotModel, x: float, y: float, theta: float) -> None:
+    def __init__(
+        self,
+        model: RobotModel,
+        x: float,
+        y: float,
+        theta: float,
+        pose_filter: PoseFilter | None = None,
+    ) -> None:
         self.model = model
         self.x, self.y, self.theta = x, y, theta
         self.v = self.omega = self.psi = self.psi_dot = 0.0
         self._wr = self._wl = self._psi = self._t = 0.0
         self.started = False
+        self.filter = pose_filter
 
     def update(self, t: float, wheel_right: float, wheel_left: float, psi: float) -> None:
         """Take a sample taken at ``t`` (s); a sample not newer than the last is ignored."""
@@ -111,6 +129,8 @@ class Odometry:
             self._wr, self._wl, self._psi, self._t = wheel_right, wheel_left, psi, t
             self.psi = psi
             self.started = True
+            if self.filter is not None:
+                self.filter.start(t)
             return
         dt = t - self._t
         if dt <= 0.0:
@@ -121,16 +141,29 @@ class Odometry:
         self._wr, self._wl, self._t = wheel_right, wheel_left, t
         ds = 0.5 * m.wheel_radius * (d_r + d_l)
         dth = 0.5 * m.wheel_radius * (d_r - d_l) / m.half_track
-        mid = self.theta + 0.5 * dth
-        self.x += ds * math.cos(mid)
-        self.y += ds * math.sin(mid)
-        self.theta += dth
+        if self.filter is None:
+            mid = self.theta + 0.5 * dth
+            self.x += ds * math.cos(mid)
+            self.y += ds * math.sin(mid)
+            self.theta += dth
+        else:
+            r = m.wheel_radius
+            self.x, self.y, self.theta = self.filter.propagate(t, ds, dth, r * d_r, r * d_l)
         inv = 1.0 / dt
         self.v = ds * inv
         self.omega = dth * inv
         self.psi_dot = wrap(psi - self._psi) * inv
         self._psi = psi
         self.psi = psi
+
+    def correct(self, fix: PoseFix) -> bool:
+        """Fuse an absolute fix (needs a pose filter); True when it was fused."""
+        if self.filter is None or not self.started:
+            return False
+        if self.filter.correct(fix) is None:
+            return False
+        self.x, self.y, self.theta = self.filter.pose
+        return True
 
     def at(self, t: float) -> tuple[float, float, float, float]:
         """Predicted ``(x, y, θ, ψ)`` at ``t`` from the last sample and its velocities."""

@@ -12,7 +12,8 @@ come from the same model as the poles.
 loop                   model (per sample)                           gain k
 =====================  ===========================================  ========
 observer               ``c2d(ss(−K, −K², 1, K), dt, 'zoh')``        —
-orientation            φ̈ = a_φ,  a_φ = −K_p φ − K_v φ̇_m, delayed     1
+orientation            φ̈ = a_φ,  a_φ = −K_p φ − K_v φ̇_m − K_i I,    1
+                       I[k+1] = I[k] + T_s φ[k], delayed
 PVFC                   ė = u,  u = −λ ê_m, delayed                  λ (1/s)
 force feedback         F[k] = μ v + (1 − μ) F[k − max(d, 1)]         μ
 φ̈ compensation         φ̈ = (1 − g) a_φ + g φ̈̂(φ̇_m), delayed          g
@@ -278,13 +279,28 @@ def pvfc_loop(dt: float, delay: int) -> ct.StateSpace:
     return ct.series(zoh_averaged_integrator(dt), bus_delay(delay, dt))
 
 
-def orientation_loop(K_p: float, K_v: float, dt: float, delay: int) -> ct.StateSpace:
-    """Compensated orientation loop ``φ̈ = a_φ`` with the PD on sampled φ and averaged φ̇.
+def orientation_law(K_p: float, K_v: float, dt: float, K_i: float = 0.0) -> ct.StateSpace:
+    """The orientation law on ``[φ, φ̇_m]`` (error sign: ``e = −φ``), output ``−a_φ``.
 
-    ``a_φ[k] = −K_p φ[k] − K_v (φ[k] − φ[k−1])/dt``, applied ``delay``
+    PD: the static gain ``[K_p, K_v]``. With integral action
+    (:class:`controller.orientation.IntegralAction`, used-then-advanced) one more state:
+    ``I[k+1] = I[k] + dt·φ[k]``, output ``K_p φ + K_v φ̇_m + K_i I[k]``. The anti-windup
+    clamp is not in the model: it is inactive in the linear region the margins describe.
+    """
+    if K_i == 0.0:
+        return ct.ss([], [], [], [[K_p, K_v]], dt)
+    return ct.ss([[1.0]], [[dt, 0.0]], [[K_i]], [[K_p, K_v]], dt)
+
+
+def orientation_loop(
+    K_p: float, K_v: float, dt: float, delay: int, K_i: float = 0.0
+) -> ct.StateSpace:
+    """Compensated orientation loop ``φ̈ = a_φ`` with the PD(+I) on sampled φ and averaged φ̇.
+
+    ``a_φ[k] = −K_p φ[k] − K_v (φ[k] − φ[k−1])/dt − K_i I[k]``, applied ``delay``
     samples later through the ZOH; closed loop ``1 + L(z) = 0``.
     """
-    pd = ct.ss([], [], [], [[K_p, K_v]], dt)
+    pd = orientation_law(K_p, K_v, dt, K_i)
     return ct.series(zoh_double_integrator(dt), rate_measurement(dt), pd, bus_delay(delay, dt))
 
 
@@ -310,7 +326,9 @@ def force_loop(dt: float, delay: int) -> ct.StateSpace:
     return ct.ss(A, B, C, [[0.0]], dt)
 
 
-def compensation_loop(K_ob: float, K_p: float, K_v: float, dt: float, delay: int) -> ct.StateSpace:
+def compensation_loop(
+    K_ob: float, K_p: float, K_v: float, dt: float, delay: int, K_i: float = 0.0
+) -> ct.StateSpace:
     """φ̈-compensation loop (observer mode) at unit g: ``1 + g L(z) = 0``.
 
     ``φ̈ = a_φ + g (φ̈̂ − a_φ)`` — i.e. ``(1 − g) a_φ + g φ̈̂`` — where both
@@ -323,7 +341,7 @@ def compensation_loop(K_ob: float, K_p: float, K_v: float, dt: float, delay: int
     meas = rate_measurement(dt)  # φ → [φ, φ̇_m]
     obs = observer_model(K_ob, dt)
     # [φ, φ̇_m] → [a_φ, φ̈̂]
-    pd = ct.ss([], [], [], [[-K_p, -K_v]], dt)
+    pd = -orientation_law(K_p, K_v, dt, K_i)
     obs_in = ct.series(ct.ss([], [], [], [[0.0, 1.0]], dt), obs)
     heads = ct.append(pd, obs_in)  # inputs [φ, φ̇_m, φ, φ̇_m]
     split = ct.ss([], [], [], [[1.0, 0.0], [0.0, 1.0], [1.0, 0.0], [0.0, 1.0]], dt)
@@ -396,20 +414,79 @@ def margins(L: ct.StateSpace, k: float = 1.0, k_limit: float | None = None) -> M
     the Nyquist frequency, where a frequency-response search can miss it.
     The delay margin is ``PM / ω_gc`` (ms).
     """
-    with warnings.catch_warnings():
-        # python-control falls back to its frequency-response method for
-        # ill-conditioned polynomials and says so; the fallback is the accurate one
-        warnings.simplefilter("ignore")
-        _gm, pm, _sm, wpc, wgc, _wms = ct.stability_margins(k * L)
+    try:
+        with warnings.catch_warnings():
+            # python-control falls back to its frequency-response method for
+            # ill-conditioned polynomials and says so; the fallback is the accurate one
+            warnings.simplefilter("ignore")
+            _gm, pm, _sm, wpc, wgc, _wms = ct.stability_margins(k * L)
+    except ValueError:
+        # its spline fit of the frequency response fails on some type-3 loops (PID on a
+        # double integrator): read the crossovers off a dense response instead
+        pm, wpc, wgc = _margins_from_response(k * L)
     if k_limit is None:
         k_limit = largest_stable_gain(L, 1e4 * k, k_min=1e-6 * k)
     gm_db = 20.0 * math.log10(k_limit / k) if k_limit > 0 else -math.inf
     if k_limit >= 1e4 * k * (1.0 - 1e-9):
         gm_db = math.inf
+    if k_limit == 0.0 and is_stable(closed_loop_poles(L, k)):
+        # conditionally stable (a PID on a double integrator: too little gain destabilises
+        # it too): the gain margin is the nearer of the two stability limits
+        lo, hi = stable_gain_interval(L, k)
+        gm_db = 20.0 * math.log10(min(hi / k, k / lo if lo > 0.0 else math.inf))
     pm = float(pm)
     wgc = float(wgc)
     dm = math.radians(pm) / wgc * 1e3 if math.isfinite(pm) and wgc > 0 else math.inf
     return Margins(gm_db, pm, dm, wgc, float(wpc))
+
+
+def stable_gain_interval(
+    L: ct.StateSpace, k: float, *, span: float = 1e4, points: int = 200
+) -> tuple[float, float]:
+    """The interval ``(k_lo, k_hi)`` around a stable gain ``k`` where ``1 + k' L = 0`` is stable.
+
+    Geometric scans from ``k`` down to ``k/span`` and up to ``k·span``, then bisection
+    (relative 1e-10). ``k_lo = 0`` when stable down to ``k/span``; ``k_hi = k·span``
+    when stable up to it.
+    """
+
+    def edge(k_out: float) -> float:
+        ks = np.geomspace(k, k_out, points)
+        prev = ks[0]
+        for kk in ks[1:]:
+            if not is_stable(closed_loop_poles(L, kk)):
+                a, b = prev, kk  # a stable, b not
+                while abs(b - a) > 1e-10 * max(a, b):
+                    mid = 0.5 * (a + b)
+                    if is_stable(closed_loop_poles(L, mid)):
+                        a = mid
+                    else:
+                        b = mid
+                return float(a)
+            prev = kk
+        return math.nan
+
+    lo = edge(k / span)
+    hi = edge(k * span)
+    return (0.0 if math.isnan(lo) else lo), (k * span if math.isnan(hi) else hi)
+
+
+def _margins_from_response(L: ct.StateSpace, n: int = 20000) -> tuple[float, float, float]:
+    """Phase margin (deg), phase and gain crossover frequencies (rad/s) from ``L(e^{jωdt})``."""
+    dt = float(L.dt)
+    w = np.geomspace(1e-4, math.pi / dt * (1.0 - 1e-9), n)
+    resp = np.asarray(L(np.exp(1j * w * dt))).reshape(-1)
+    mag = np.abs(resp)
+    ph = np.unwrap(np.angle(resp))
+    cross = np.nonzero((mag[:-1] - 1.0) * (mag[1:] - 1.0) <= 0.0)[0]
+    if cross.size == 0:
+        return math.inf, math.nan, math.nan
+    j = int(cross[-1])
+    wgc = float(w[j])
+    pm = float(np.degrees(ph[j]) % 360.0 - 180.0)
+    pc = np.nonzero(np.diff(np.floor((ph + math.pi) / (2 * math.pi))))[0]
+    wpc = float(w[pc[-1]]) if pc.size else math.nan
+    return pm, wpc, wgc
 
 
 def _damping(L: ct.StateSpace, k: float) -> list[dict[str, float]]:
@@ -545,9 +622,14 @@ def _settling(err: FloatArray, dt: float, frac: float = 0.02) -> float:
 
 
 def check_orientation(
-    K_p: float, K_v: float, dt: float, delay: int, req: Requirements | None = None
+    K_p: float,
+    K_v: float,
+    dt: float,
+    delay: int,
+    req: Requirements | None = None,
+    K_i: float = 0.0,
 ) -> LoopReport:
-    """Orientation PD on the compensated double integrator (design §4 step 6).
+    """Orientation PD(+I) on the compensated double integrator (design §4 step 6).
 
     Parameters
     ----------
@@ -559,6 +641,8 @@ def check_orientation(
         Bus delay (samples).
     req : Requirements, optional
         Required gain, phase and delay margins.
+    K_i : float
+        Integral gain (1/s³), 0 for the seeds' PD (issue 10 §4).
     """
     req = req or Requirements()
     if K_p <= 0.0 and K_v <= 0.0:
@@ -567,7 +651,7 @@ def check_orientation(
             Verdict.UNSTABLE,
             reasons=("K_p = K_v = 0: the orientation is not controlled (double integrator)",),
         )
-    L = orientation_loop(K_p, K_v, dt, delay)
+    L = orientation_loop(K_p, K_v, dt, delay, K_i)
     poles = closed_loop_poles(L, 1.0)
     stable = is_stable(poles)
     m = margins(L)
@@ -591,6 +675,7 @@ def check_orientation(
         details={
             "K_p_per_s2": K_p,
             "K_v_per_s": K_v,
+            "K_i_per_s3": K_i,
             "delay_samples": delay,
             "delay_margin_samples": m.delay_ms * 1e-3 / dt,
             "damping": _damping(L, 1.0),
@@ -725,6 +810,7 @@ def check_compensation(
     dt: float,
     delay: int,
     req: Requirements | None = None,
+    K_i: float = 0.0,
 ) -> LoopReport:
     """φ̈ compensation through the observer, the ZOH and the bus delay (observer mode).
 
@@ -742,9 +828,11 @@ def check_compensation(
         Bus delay (samples).
     req : Requirements, optional
         ``max_g_frac``.
+    K_i : float
+        Orientation integral gain (1/s³), part of the loop.
     """
     req = req or Requirements()
-    L = compensation_loop(K_ob, K_p, K_v, dt, delay)
+    L = compensation_loop(K_ob, K_p, K_v, dt, delay, K_i)
     poles = closed_loop_poles(L, g)
     lim = largest_stable_gain(L, 1.0 - 1e-12, k_min=1e-6)
     return _gain_loop_report(
@@ -795,13 +883,13 @@ def check(
     )
     loops = [
         check_observer(params.K_ob, dt),
-        check_orientation(o.K_p, o.K_v, dt, delay, req),
+        check_orientation(o.K_p, o.K_v, dt, delay, req, o.K_i),
         pv,
         check_force(params.robot.reflected_inertia(), params.M_v, dt, delay, req),
     ]
     if params.rot_comp is RotComp.OBSERVER:
         g = compensation_gain(params.M_v, params.obj.inertia, params.obj.sum_s2)
-        loops.append(check_compensation(g, params.K_ob, o.K_p, o.K_v, dt, delay, req))
+        loops.append(check_compensation(g, params.K_ob, o.K_p, o.K_v, dt, delay, req, o.K_i))
     else:
         loops.append(
             LoopReport(

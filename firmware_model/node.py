@@ -24,7 +24,7 @@ from firmware_model.errors import NodeInitializationError
 from firmware_model.faults import FaultFlag, FaultLatch
 from firmware_model.inputs import Inputs, NodeCounters
 from firmware_model.outputs import Outputs
-from firmware_model.params import controller_params, firmware_params, initial_pose
+from firmware_model.params import believed_initial_pose, controller_params, firmware_params
 from firmware_model.transition import Events, transition
 
 K = MessageKind
@@ -63,7 +63,7 @@ class ControllerNode:
                 f"R{robot}_Odometry.JointCounts ({1 << jbits})"
             )
         self.controller = RobotController(
-            controller_params(scenario, robot), *initial_pose(scenario, robot)
+            controller_params(scenario, robot), *believed_initial_pose(scenario, robot)
         )
         self.latch = FaultLatch()
         delay = scenario.timing.bus_delay_samples
@@ -202,6 +202,8 @@ class ControllerNode:
                 return 0.0, 0.0, MotorMode.OFF
             if lim.saturated:
                 self.counters.saturated_ticks += 1
+            # the law learns what was applied: its flywheel and integral account for it
+            self.controller.applied(lim.right, lim.left, lim.saturated or lim.rate_limited)
             return lim.right, lim.left, MotorMode.TORQUE
         if self.state is NodeState.SAFE_STOP and snap is not None and self.inputs.odometry_fresh:
             # damping needs a fresh wheel speed; with stale odometry, torque off

@@ -18,6 +18,7 @@ from controller import (
     RobotModel,
     RotComp,
 )
+from controller.localization import LocalizationParams
 
 
 @dataclass(frozen=True, slots=True)
@@ -141,17 +142,56 @@ def controller_params(scn: Scenario, robot: int) -> CooperativeParams:
         K_ob=c.observer_gain_per_s,
         T_s=scn.timing.T_s,
         orientation=OrientationTask(
-            K_p=o.K_p, K_v=o.K_v, mode=o.task, phi=o.phi_rad, cx=field.cx, cy=field.cy
+            K_p=o.K_p,
+            K_v=o.K_v,
+            mode=o.task,
+            phi=o.phi_rad,
+            cx=field.cx,
+            cy=field.cy,
+            K_i=o.K_i,
+            integral_limit=o.integral_limit_radps2,
         ),
         F_d=c.internal_force.F_d_N,
         k_f=c.internal_force.k_f,
+        localization=localization_params(scn, robot),
     )
+
+
+def localization_params(scn: Scenario, robot: int) -> LocalizationParams | None:
+    """Robot ``robot``'s pose filter: its own sensor's noise and the fusion settings.
+
+    ``None`` when the robot has no pose sensor (dead reckoning only).
+    """
+    ps = scn.robots[robot - 1].pose_sensor
+    if ps is None:
+        return None
+    lc = scn.controller.localization
+    return LocalizationParams(
+        sigma_xy=ps.noise_std_m,
+        sigma_heading=ps.noise_std_rad,
+        wheel_noise=lc.wheel_noise_m_sqrt,
+        p0_xy=lc.initial_position_std_m,
+        p0_heading=lc.initial_heading_std_rad,
+        gate_chi2=lc.gate_chi2,
+        history_s=lc.history_s,
+    )
+
+
+def believed_initial_pose(scn: Scenario, robot: int) -> tuple[float, float, float]:
+    """Where robot ``robot``'s firmware believes it starts (m, m, rad): its odometry origin.
+
+    The task set-up's pose (:func:`initial_pose`, where the plant puts the robot) plus the
+    scenario's ``robots[i].start_belief`` offsets (issue 10 §2: a robot placed by hand).
+    """
+    x, y, th = initial_pose(scn, robot)
+    b = scn.robots[robot - 1].start_belief
+    return x + b.dx_m, y + b.dy_m, th + b.dheading_rad
 
 
 def initial_pose(scn: Scenario, robot: int) -> tuple[float, float, float]:
     """Robot ``robot``'s axle-centre pose at start, from the task set-up (m, m, rad).
 
-    ``P_i = x_o + R(φ) s_i − h f(θ_i)``.
+    ``P_i = x_o + R(φ) s_i − h f(θ_i)`` — the truth the plant starts from.
     """
     i = robot - 1
     p = scn.object.initial_pose
