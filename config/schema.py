@@ -171,6 +171,14 @@ class PoseSensorCfg(_Model):
     noise_std_rad: Annotated[float, _f(0.0, 0.5)] = 0.0087
     dropout_probability: Annotated[float, _f(0.0, 0.9)] = 0.0
 
+    def every_ticks(self, T_s: float) -> int:
+        """Control ticks between two captures (the rate quantised to ticks, at least 1)."""
+        return max(1, round(1.0 / (self.rate_hz * T_s)))
+
+    def latency_ticks(self, T_s: float) -> int:
+        """Capture → transmit latency in whole control ticks (rounded)."""
+        return max(0, round(self.latency_ms * 1e-3 / T_s))
+
 
 class Robot(_Model):
     body: Body

@@ -250,7 +250,7 @@ class RobotController:
         return self.pvfc.energy(xdot, ydot, self.qF_dot)
 
     def estimate(self, snap: SensorSnapshot) -> Estimate:
-        """Update odometry with ``snap``, fuse its pose fixes, return the object estimate (step 1)."""
+        """Odometry from ``snap``, its pose fixes fused: the object estimate (step 1)."""
         odo = self.odometry
         odo.update(snap.odo_t, snap.wheel_right, snap.wheel_left, snap.joint_angle)
         for fix in snap.poses:

@@ -147,7 +147,7 @@ class PoseFilter:
         Initial pose (m, m, rad): the start-pose belief.
     """
 
-    __slots__ = ("_hist", "b", "fused", "params", "rejected_gate", "rejected_old")
+    __slots__ = ("_hist", "_initial_kept", "b", "fused", "params", "rejected_gate", "rejected_old")
 
     def __init__(
         self, params: LocalizationParams, half_track: float, x: float, y: float, theta: float
@@ -159,6 +159,7 @@ class PoseFilter:
         P0 = np.diag([params.p0_xy**2, params.p0_xy**2, params.p0_heading**2])
         # the initial state has no time until the first odometry sample stamps it
         self._hist: deque[_Entry] = deque([_Entry(-math.inf, (0.0,) * 4, x, y, theta, P0)])
+        self._initial_kept = True
         self.fused = 0
         self.rejected_gate = 0
         self.rejected_old = 0
@@ -222,6 +223,7 @@ class PoseFilter:
         # keep one state at or before the horizon: a fix captured at it still finds its state
         while len(self._hist) > 2 and self._hist[1].t <= horizon:
             self._hist.popleft()
+            self._initial_kept = False
         return x, y, th
 
     # -------------------------------------------------------- correction
@@ -229,7 +231,9 @@ class PoseFilter:
         """Index of the newest state at or before ``t_c`` (None: older than the history)."""
         h = self._hist
         if t_c + TIME_EPS_S < h[0].t:
-            return None
+            # before the first odometry sample the robot stood still at its start belief:
+            # a fix captured then is of that pose (while the start state is still kept)
+            return 0 if h[0].ds == 0.0 and h[0].dth == 0.0 and self._initial_kept else None
         for j in range(len(h) - 1, -1, -1):
             if h[j].t <= t_c + TIME_EPS_S:
                 return j

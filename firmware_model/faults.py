@@ -24,6 +24,9 @@ class FaultFlag(enum.IntFlag):
     OVERRUN = 1 << 12  # realtime loop missed its deadline
     IMPLAUSIBLE = 1 << 13  # a frame passed E2E but its content cannot be real (frozen/stuck)
     MOTOR_OFF = 1 << 14  # PlantStatus says our motor driver cut torque while we drive
+    #: no plausible R{i}_Pose for longer than 3 of its configured cycles: degraded, the
+    #: robot carries on dead reckoning (not a stop: odometry alone is how it started)
+    POSE_TIMEOUT = 1 << 15
 
 
 #: Faults that end in FAULT (motors off) rather than SAFE_STOP.

@@ -8,7 +8,16 @@ SYNC, Supervisor and PlantStatus); any other id is counted and dropped
 2. the DBC's signal ranges;
 3. the frame's own plausibility gate: the wheel-encoder innovation gate for
    odometry, the saturation flags and the stuck-sensor check for force, a
-   stale or repeated tick for SYNC.
+   stale or repeated tick for SYNC; for an absolute pose (``R{i}_Pose``, only when the
+   robot has a pose sensor) its capture time (not older than the fusion history, not
+   before the last fix) and the χ² innovation gate of the pose filter at that time
+   (an outlier, a jump).
+
+A pose stream that falls silent for 3 of its configured cycles latches
+``POSE_TIMEOUT``: a *degraded* state, not a stop — the robot carries on dead reckoning
+(how every robot without a pose sensor runs) and fuses again when fixes return. A
+pose that fails its gate is counted and dropped without a fault flag: a localisation
+system's outliers are normal; E2E and range failures latch their flags as for every frame.
 
 A failed check latches a :class:`~firmware_model.faults.FaultFlag` in the
 node's :class:`~firmware_model.faults.FaultLatch`; the last good value of a
@@ -26,6 +35,7 @@ from dataclasses import dataclass, field
 import can
 
 from controller import RobotModel, SensorSnapshot
+from controller.localization import PoseFix
 from dbc import Codec, E2EStatus, MessageKind, Receiver, SupervisorCommand
 from firmware_model.bus import can_filters
 from firmware_model.faults import FaultFlag, FaultLatch
@@ -95,6 +105,10 @@ class Inputs:
         Where failed checks are recorded.
     heading : callable
         The robot's current heading estimate (rad), for the gate's force term.
+    pose_gate : callable or None
+        The pose filter's Mahalanobis distance² of a fix at its capture time (None: older
+        than the filter's history), and the gate it must not exceed; ``None`` without a
+        pose sensor (then ``R{i}_Pose`` is not subscribed).
 
     Attributes
     ----------
@@ -112,6 +126,7 @@ class Inputs:
         delay: int,
         latch: FaultLatch,
         heading: Callable[[], float],
+        pose_gate: tuple[Callable[[PoseFix], float | None], float] | None = None,
     ) -> None:
         self.codec = codec
         self.robot = robot
@@ -120,16 +135,25 @@ class Inputs:
         self.latch = latch
         self._heading = heading
         self._delay = delay
+        kinds: list[tuple[MessageKind, int | None]] = [
+            (K.ODOMETRY, robot),
+            (K.FORCE, robot),
+            (K.SYNC, None),
+            (K.SUPERVISOR, None),
+            (K.PLANT_STATUS, None),
+        ]
+        self._pose_gate = pose_gate if fw.pose_rate_hz is not None else None
+        if self._pose_gate is not None:
+            kinds.append((K.POSE, robot))  # robot i's own pose frame only
         self._rx: dict[int, tuple[MessageKind, Receiver]] = {
-            codec.frame_id(kind, r): (kind, codec.receiver(kind, r))
-            for kind, r in (
-                (K.ODOMETRY, robot),
-                (K.FORCE, robot),
-                (K.SYNC, None),
-                (K.SUPERVISOR, None),
-                (K.PLANT_STATUS, None),
-            )
+            codec.frame_id(kind, r): (kind, codec.receiver(kind, r)) for kind, r in kinds
         }
+        #: the pose stream's timeout: the DBC's rule (3 missed cycles, ``Codec.timeout_s``)
+        #: at the *configured* rate, in control ticks
+        self.pose_timeout_ticks: int | None = None
+        if fw.pose_rate_hz is not None:
+            t_out = codec.timeout_s(K.POSE) / codec.cycle_time_s(K.POSE) / fw.pose_rate_hz
+            self.pose_timeout_ticks = math.ceil(t_out / fw.T_s - 1e-9)
         self.own_cmd_id = codec.frame_id(K.MOTOR_CMD, robot)
         self.mask_bit = 1 << (robot - 1)
         self.ticks_max = 1 << codec.signal(K.ODOMETRY, "TicksRight").length
@@ -164,6 +188,11 @@ class Inputs:
         self.cmd_hist: deque[tuple[float, float]] = deque(maxlen=self._delay + 3)
         self._force_last: tuple[float, float] | None = None
         self._force_same = 0
+        self.pose_pending: list[PoseFix] = []
+        self.pose_missed = 0  # ticks since the last plausible fix (from the first tick)
+        self.pose_timed_out = False
+        self.pose_timeouts = 0  # times the pose stream went silent (degraded)
+        self._pose_last_capture: float | None = None
 
     @property
     def accepted_ids(self) -> frozenset[int]:
@@ -226,6 +255,8 @@ class Inputs:
                 self.latch.raise_(FaultFlag.IMPLAUSIBLE, now)
                 return None
             self.force.pending, self.force.pending_t = values, now
+        elif kind is K.POSE:
+            self._pose(values, now)
         elif kind is K.SYNC:
             return self._sync(int(values["Tick"]), now)
         elif kind is K.SUPERVISOR:
@@ -264,6 +295,26 @@ class Inputs:
         self._sync_candidate = None
         self.last_sync = tick
         return tick
+
+    def _pose(self, v: dict[str, float], now: float) -> None:
+        """A pose frame that passed E2E and ranges: its capture time, then the χ² gate."""
+        t_c = now - float(v["AgeMs"]) * 1e-3
+        last = self._pose_last_capture
+        if last is not None and t_c <= last:
+            self.counters.rejected["stale_pose"] += 1  # not newer than the last fix
+            return
+        fix = PoseFix(t_c, float(v["X"]), float(v["Y"]), float(v["Heading"]))
+        assert self._pose_gate is not None
+        distance2, gate = self._pose_gate
+        d2 = distance2(fix)
+        if d2 is None:
+            self.counters.rejected["old_pose"] += 1  # captured before the fusion history
+            return
+        if not d2 <= gate:
+            self.counters.rejected["implausible_pose"] += 1  # outlier or jump: not fused
+            return
+        self._pose_last_capture = t_c
+        self.pose_pending.append(fix)
 
     def reset_gate(self) -> None:
         """Forget the odometry gate's reference (a supervisor RESET: start judging afresh)."""
@@ -368,6 +419,15 @@ class Inputs:
         if odo.consume():
             self._wheels = self._wheel_angles(odo.values)  # type: ignore[arg-type]
         force.consume()
+        poses: tuple[PoseFix, ...] = ()
+        if self.pose_timeout_ticks is not None:
+            poses = tuple(self.pose_pending)
+            self.pose_pending.clear()
+            if poses:
+                self.pose_missed = 0
+                self.pose_timed_out = False
+            else:
+                self.pose_missed += 1
         ov, fv = odo.values, force.values
         if ov is None or fv is None:
             return None
@@ -380,6 +440,7 @@ class Inputs:
             joint_angle=psi - math.pi,
             force_x=float(fv["ForceX"]),
             force_y=float(fv["ForceY"]),
+            poses=poses,
         )
 
     def stream_timeouts(self) -> FaultFlag:
@@ -389,6 +450,12 @@ class Inputs:
             out |= FaultFlag.ODOMETRY_TIMEOUT
         if self.force.missed > self.max_hold_ticks:
             out |= FaultFlag.FORCE_TIMEOUT
+        to = self.pose_timeout_ticks
+        if to is not None and self.pose_missed > to:
+            out |= FaultFlag.POSE_TIMEOUT  # degraded (dead reckoning), not a stopping fault
+            if not self.pose_timed_out:
+                self.pose_timed_out = True
+                self.pose_timeouts += 1
         return out
 
     @property

@@ -14,10 +14,13 @@ and calls the cooperative law of ``controller/`` once per tick in RUN.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import can
 
 from config import Scenario
 from controller import RobotController, SensorSnapshot, StepResult
+from controller.localization import PoseFix
 from dbc import Codec, MessageKind, MotorMode, NodeState, SupervisorCommand
 from firmware_model.diagnostics import LoopStats
 from firmware_model.errors import NodeInitializationError
@@ -75,6 +78,7 @@ class ControllerNode:
             delay,
             self.latch,
             heading=lambda: self.controller.odometry.theta,
+            pose_gate=self._pose_gate(),
         )
         self.inputs.on_torque_off = self._torque_off
         self.outputs = Outputs(codec, robot, fw)
@@ -86,6 +90,21 @@ class ControllerNode:
         self.counters: NodeCounters = self.inputs.counters
         self.require_reset = False  # after an unexpected restart: RUN only after RESET
         self._reset_runtime()
+
+    def _pose_gate(self) -> tuple[Callable[[PoseFix], float | None], float] | None:
+        """The pose filter's distance² of a fix and its χ² gate (None: no pose sensor).
+
+        Looked up on each call, so a restart's fresh filter is the one that judges.
+        """
+        loc = self.controller.params.localization
+        if loc is None:
+            return None
+
+        def distance2(fix: PoseFix) -> float | None:
+            f = self.controller.pose_filter
+            return f.distance2(fix) if f is not None else None
+
+        return distance2, loc.gate_chi2
 
     # ------------------------------------------------------------ state
     def _reset_runtime(self) -> None:

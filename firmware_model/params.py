@@ -49,6 +49,8 @@ class FirmwareParams:
         Identical force readings in a row that mean a stuck sensor.
     force_noise_exceeds_resolution : bool
         Whether genuine readings must vary (stuck detection is meaningful).
+    pose_rate_hz : float or None
+        The robot's pose sensor's configured rate (Hz); None: no pose sensor.
     """
 
     robot: int
@@ -64,6 +66,7 @@ class FirmwareParams:
     odometry_gate: float
     stuck_frames: int
     force_noise_exceeds_resolution: bool
+    pose_rate_hz: float | None = None
 
 
 def firmware_params(scn: Scenario, robot: int) -> FirmwareParams:
@@ -84,6 +87,7 @@ def firmware_params(scn: Scenario, robot: int) -> FirmwareParams:
         odometry_gate=s.odometry_gate_mps2,
         stuck_frames=s.stuck_frames,
         force_noise_exceeds_resolution=r.force_sensor.noise_std_N > r.force_sensor.resolution_N,
+        pose_rate_hz=r.pose_sensor.rate_hz if r.pose_sensor is not None else None,
     )
 
 

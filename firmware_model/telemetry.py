@@ -38,6 +38,9 @@ class NodeRow(NamedTuple):
     qF_dot: float  # its flywheel speed
     k_J: float  # its augmented energy (J)
     state: float  # its state (dbc.NodeState), as a number for the table
+    est_x_m: float  # its estimate of its own axle centre (m)
+    est_y_m: float
+    est_theta_rad: float  # of its own heading (rad)
 
 
 #: Columns of :func:`node_row`, named as in the run's telemetry (``r{i}_`` prefix there).
@@ -56,9 +59,21 @@ def node_row(node: ControllerNode) -> NodeRow:
     c = node.controller
     k = last.energy if last is not None else c.energy(0.0, 0.0)
     if last is None:
-        return NodeRow(NAN, NAN, NAN, NAN, NAN, c.qF_dot, k, float(node.state))
+        return NodeRow(NAN, NAN, NAN, NAN, NAN, c.qF_dot, k, float(node.state), NAN, NAN, NAN)
     e = last.est
-    return NodeRow(e.x_o, e.y_o, e.phi, e.lambda_x, e.lambda_y, c.qF_dot, k, float(node.state))
+    return NodeRow(
+        e.x_o,
+        e.y_o,
+        e.phi,
+        e.lambda_x,
+        e.lambda_y,
+        c.qF_dot,
+        k,
+        float(node.state),
+        e.x,
+        e.y,
+        e.theta,
+    )
 
 
 def energy_function(scn: Scenario, robot: int) -> Callable[[float, float, float], float]:

@@ -115,7 +115,7 @@ def test_controller_notices_a_silent_plant_and_stops_safely(tmp_path: Path) -> N
             assert wait_for(lambda: d.node.counters.ticks >= stepped, 5.0)  # noqa: B023
             for m in drain(plant_bus):
                 ticker.plant.receive(m)
-            ticker.end_tick(k, [NodeRow(*(np.nan,) * 8)] * 2, 0.0)
+            ticker.end_tick(k, [NodeRow(*(np.nan,) * len(NodeRow._fields))] * 2, 0.0)
         assert d.node.state is NodeState.RUN
         assert wait_for(lambda: d.node.faults & FaultFlag.PLANT_TIMEOUT)
         assert wait_for(lambda: d.node.state is not NodeState.RUN)

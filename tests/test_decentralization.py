@@ -80,3 +80,58 @@ def test_hiding_the_other_robots_frames_changes_nothing(tmp_path: Path, robot: i
     )
     assert Path(a.files["can_log"]).read_bytes() == Path(b.files["can_log"]).read_bytes()
     assert b.nodes[robot - 1].counters.ignored_foreign == 0
+
+
+# ------------------------------------------------------------ with pose sensors (issue 10)
+def _pose_scenario() -> config.Scenario:
+    """triangle3 with an absolute pose sensor on every robot."""
+    scn = _scenario()
+    pose = {"rate_hz": 30.0, "latency_ms": 30.0, "noise_std_m": 0.005, "noise_std_rad": 0.0087}
+    return config.with_overrides(
+        scn, {f"robots.{i}.pose_sensor": dict(pose) for i in range(scn.n_robots)}
+    )
+
+
+def test_no_controller_decodes_another_robots_pose_frame() -> None:
+    """Robot i subscribes to R{i}_Pose only; every other robot's pose frame is dropped unread."""
+    codec = dbc.load_file()
+    seen: dict[int, list[int]] = {}
+
+    def spy(tick: int, nodes: list[ControllerNode], plant: object) -> None:
+        if tick == 0:
+            for nd in nodes:
+                spy_on_decoding(nd, seen.setdefault(nd.robot, []))
+
+    scn = _pose_scenario()
+    r = run_lockstep(scn, RunOptions(codec=codec, on_tick=spy))
+    for nd in r.nodes:
+        own = codec.frame_id(K.POSE, nd.robot)
+        assert own in nd.accepted_ids
+        others = {codec.frame_id(K.POSE, j) for j in range(1, scn.n_robots + 1)} - {own}
+        assert not others & nd.accepted_ids
+        ids = seen[nd.robot]
+        assert ids.count(own) >= 30  # its own pose frames were decoded (the code was reached)
+        foreign = set(ids) - _allowed(codec, nd.robot) - {own}
+        assert not foreign, f"robot {nd.robot} decoded {sorted(hex(i) for i in foreign)}"
+        f = nd.controller.pose_filter
+        assert f is not None and f.fused >= 30
+    assert r.summary["foreign_frames_decoded"] == 0
+
+
+@pytest.mark.parametrize("robot", [1, 3])
+def test_hiding_the_other_robots_pose_frames_changes_nothing(tmp_path: Path, robot: int) -> None:
+    """With pose sensors too, robot i behaves byte-identically without the others' frames."""
+    codec = dbc.load_file()
+    ids = frozenset(_allowed(codec, robot) | {codec.frame_id(K.POSE, robot)})
+
+    def wrap(role: str, bus: can.BusABC) -> can.BusABC:
+        return OnlyIds(bus, ids) if role == f"r{robot}" else bus
+
+    scn = _pose_scenario()
+    a = run_lockstep(scn, RunOptions(out_dir=tmp_path / "a", plots=False, codec=codec))
+    b = run_lockstep(
+        scn, RunOptions(out_dir=tmp_path / "b", plots=False, codec=codec, bus_wrapper=wrap)
+    )
+    assert Path(a.files["can_log"]).read_bytes() == Path(b.files["can_log"]).read_bytes()
+    assert b.nodes[robot - 1].counters.ignored_foreign == 0
+    assert a.nodes[robot - 1].controller.pose_filter.fused > 0  # type: ignore[union-attr]

@@ -7,7 +7,11 @@
 * orientation error ``|φ − φ_d|`` (RMS) in steady state;
 * energy: drift of the total augmented energy, and its change against the
   external work ``∫ F_eᵀ ẋ_o dt``;
-* the verdict of the online instability monitor (:mod:`hil.analysis.monitor`).
+* the verdict of the online instability monitor (:mod:`hil.analysis.monitor`);
+* imperfect robots (issue 10, :func:`robustness_metrics`): each robot's estimate error
+  against the truth (object and own pose), the disagreement between the robots' object
+  estimates, the internal force along the object, the true contour error in windows
+  after the approach and its drift per metre travelled.
 """
 
 from __future__ import annotations
@@ -125,8 +129,21 @@ def summarize(
     }
     if w.after is not None:
         checks["radial_rms_after"] = out["radial_rms_after_m"] <= m.radial_rms_max_m
-    out["checks"] = checks
     stop = _safety_stop(tel)
+    rob = robustness_metrics(scn, tel)
+    out.update(rob)
+    if m.contour_rms_max_m is not None:
+        win = rob["contour_window_rms_m"]
+        checks["contour_windows"] = bool(win) and max(win) <= m.contour_rms_max_m
+        checks["contour_growth"] = (
+            len(win) >= 2 and win[-1] <= m.contour_growth_max * win[0]
+        ) or len(win) == 1
+    if m.disagreement_max_m is not None:
+        d = rob["disagreement_rms_m"]
+        checks["disagreement"] = d is not None and d <= m.disagreement_max_m
+    if m.require_no_stop:
+        checks["no_stop"] = stop is None
+    out["checks"] = checks
     if stop is not None:
         out["safety_stop"] = stop
     if unstable_reason is not None:
@@ -152,3 +169,149 @@ def _safety_stop(tel: Telemetry) -> dict[str, Any] | None:
         if hit.size and (first is None or t[hit[0]] < first["at_s"]):
             first = {"robot": i, "state": NodeState(int(st[hit[0]])).name, "at_s": float(t[hit[0]])}
     return first
+
+
+# ------------------------------------------------------------------ issue 10
+def attachment_vectors(scn: Scenario, phi: np.ndarray) -> np.ndarray:
+    """``r_i = R(φ) s_i`` per row, shape (rows, N, 2) (m)."""
+    s_ = np.asarray(scn.object.attachments_m, dtype=float)  # (N, 2)
+    c, sn = np.cos(phi)[:, None], np.sin(phi)[:, None]
+    return np.stack([c * s_[:, 0] - sn * s_[:, 1], sn * s_[:, 0] + c * s_[:, 1]], axis=-1)
+
+
+def internal_force(scn: Scenario, tel: Telemetry) -> np.ndarray:
+    """Internal (squeeze) force of the true joint forces per row (N), shape (rows,).
+
+    The robots' forces on the object ``λ_i`` (world frame) stacked into ``λ`` (2N); the
+    grasp map ``G = [I₂ … I₂; (S r_i)ᵀ …]`` (3 × 2N) gives the net wrench. The internal
+    part ``λ_int = λ − G⁺ G λ`` does no work on the object: the robots pushing or pulling
+    against each other. Reported per robot as the RMS over robots of ``|λ_int,i|`` — for
+    two robots on a rod both are the tension (or compression) along the rod.
+    """
+    n = tel.n_robots
+    rows = tel.rows
+    if rows == 0:
+        return np.zeros(0)
+    r = attachment_vectors(scn, tel.col("phi_rad"))
+    lam = np.stack(
+        [
+            np.stack([tel.robot_col(i + 1, "lam_x_N"), tel.robot_col(i + 1, "lam_y_N")], -1)
+            for i in range(n)
+        ],
+        axis=1,
+    )  # (rows, N, 2)
+    G = np.zeros((rows, 3, 2 * n))
+    for i in range(n):
+        G[:, 0, 2 * i] = 1.0
+        G[:, 1, 2 * i + 1] = 1.0
+        G[:, 2, 2 * i] = -r[:, i, 1]  # torque z = r_x λ_y − r_y λ_x
+        G[:, 2, 2 * i + 1] = r[:, i, 0]
+    lv = lam.reshape(rows, 2 * n)
+    lv = np.where(np.isfinite(lv), lv, 0.0)
+    wrench = np.einsum("rij,rj->ri", G, lv)
+    ext = np.einsum("rij,rj->ri", np.linalg.pinv(G), wrench)  # G⁺ (2N × 3) G λ
+    lint = (lv - ext).reshape(rows, n, 2)
+    return np.sqrt(np.mean(np.sum(lint * lint, axis=-1), axis=-1))
+
+
+def _judged_mask(scn: Scenario, t: np.ndarray) -> np.ndarray:
+    """Rows after the approach, with every disturbance and ``recovery_s`` after it left out."""
+    m = scn.metrics
+    keep = t >= m.approach_s
+    for d in scn.disturbances:
+        keep &= ~((t >= d.start_s) & (t < d.end_s + m.recovery_s))
+    return keep
+
+
+def _slope(x: np.ndarray, y: np.ndarray) -> float | None:
+    ok = np.isfinite(x) & np.isfinite(y)
+    if ok.sum() < 2 or np.ptp(x[ok]) <= 0.0:
+        return None
+    return float(np.polyfit(x[ok], y[ok], 1)[0])
+
+
+def robustness_metrics(scn: Scenario, tel: Telemetry) -> dict[str, Any]:
+    """Issue 10's measurements of one run, from its telemetry (JSON-serialisable).
+
+    After ``metrics.approach_s`` (disturbances and their recovery left out):
+
+    * ``contour_window_rms_m``: true contour (radial) RMS of each full ``contour_window_s``
+      window, and ``contour_growth`` = last / first;
+    * ``r{i}_est_object_err_rms_m`` / ``_max_m``: robot i's object-centre estimate against
+      the truth; ``r{i}_est_pose_err_rms_m`` / ``r{i}_est_heading_err_rms_rad``: its own pose;
+    * ``disagreement_rms_m`` / ``_max_m``: largest distance between two robots' object
+      estimates;
+    * ``internal_force_rms_N`` / ``_max_N``: :func:`internal_force`;
+    * ``distance_travelled_m`` and ``contour_drift_mm_per_m``: the slope of |contour error|
+      against the distance the object travelled (least squares), the seeds' dead-reckoning
+      drift; ``est_drift_mm_per_m`` the same for the robots' mean object-estimate error.
+    """
+    m = scn.metrics
+    t = tel.col("t_s")
+    out: dict[str, Any] = {"approach_s": m.approach_s}
+    if t.size == 0:
+        return out
+    T = float(t[1] - t[0]) if t.size > 1 else scn.timing.T_s
+    t_end = float(t[-1]) + T
+    keep = _judged_mask(scn, t)
+    er = tel.col("radial_err_m")
+    W = m.contour_window_s
+    wins: list[float] = []
+    starts: list[float] = []
+    w0 = m.approach_s
+    while w0 + W <= t_end + 1e-9:
+        sel = keep & (t >= w0) & (t < w0 + W)
+        if sel.any():
+            wins.append(_rms(er[sel]))
+            starts.append(w0)
+        w0 += W
+    out["contour_window_s"] = W
+    out["contour_window_starts_s"] = starts
+    out["contour_window_rms_m"] = wins
+    out["contour_growth"] = wins[-1] / wins[0] if len(wins) >= 2 and wins[0] > 0 else None
+    out["contour_rms_after_approach_m"] = _rms(er[keep]) if keep.any() else None
+    n = tel.n_robots
+    xo, yo = tel.col("x_o_m"), tel.col("y_o_m")
+    est_err = []
+    for i in range(1, n + 1):
+        e = np.hypot(tel.robot_col(i, "est_x_o_m") - xo, tel.robot_col(i, "est_y_o_m") - yo)
+        p = np.hypot(
+            tel.robot_col(i, "est_x_m") - tel.robot_col(i, "x_m"),
+            tel.robot_col(i, "est_y_m") - tel.robot_col(i, "y_m"),
+        )
+        h = wrap(tel.robot_col(i, "est_theta_rad") - tel.robot_col(i, "theta_rad"))
+        est_err.append(e)
+        sel = keep & np.isfinite(e)
+        out[f"r{i}_est_object_err_rms_m"] = _rms(e[sel]) if sel.any() else None
+        out[f"r{i}_est_object_err_max_m"] = float(np.max(e[sel])) if sel.any() else None
+        sel = keep & np.isfinite(p) & np.isfinite(h)
+        out[f"r{i}_est_pose_err_rms_m"] = _rms(p[sel]) if sel.any() else None
+        out[f"r{i}_est_heading_err_rms_rad"] = _rms(h[sel]) if sel.any() else None
+    dis = disagreement(tel)
+    sel = keep & np.isfinite(dis)
+    out["disagreement_rms_m"] = _rms(dis[sel]) if sel.any() else None
+    out["disagreement_max_m"] = float(np.max(dis[sel])) if sel.any() else None
+    fi = internal_force(scn, tel)
+    sel = keep & np.isfinite(fi)
+    out["internal_force_rms_N"] = _rms(fi[sel]) if sel.any() else None
+    out["internal_force_max_N"] = float(np.max(fi[sel])) if sel.any() else None
+    dist = np.concatenate([[0.0], np.cumsum(tel.col("speed_mps")[:-1] * np.diff(t))])
+    out["distance_travelled_m"] = float(dist[-1] - dist[np.argmax(t >= m.approach_s)])
+    slope = _slope(dist[keep], np.abs(er[keep]))
+    out["contour_drift_mm_per_m"] = slope * 1e3 if slope is not None else None
+    mean_err = np.mean(np.stack(est_err), axis=0)
+    slope = _slope(dist[keep], mean_err[keep])
+    out["est_drift_mm_per_m"] = slope * 1e3 if slope is not None else None
+    return out
+
+
+def disagreement(tel: Telemetry) -> np.ndarray:
+    """Largest distance between two robots' object-centre estimates per row (m)."""
+    n = tel.n_robots
+    xs = [tel.robot_col(i, "est_x_o_m") for i in range(1, n + 1)]
+    ys = [tel.robot_col(i, "est_y_o_m") for i in range(1, n + 1)]
+    out = np.zeros(tel.rows)
+    for i in range(n):
+        for j in range(i + 1, n):
+            out = np.fmax(out, np.hypot(xs[i] - xs[j], ys[i] - ys[j]))
+    return out

@@ -1,7 +1,9 @@
 """The seeds' figures from a run's telemetry (PNG, matplotlib's Agg backend).
 
 trajectories · robot headings and castor angles · φ vs φ_d · constraint
-forces · augmented kinetic energies · radial error (log scale).
+forces · augmented kinetic energies · radial error (log scale); and issue 10's:
+estimate errors against the truth · disagreement of the robots' object estimates ·
+internal force along the object · true contour error with its window RMS.
 
 Figures are built with matplotlib's object API (:class:`matplotlib.figure.Figure`),
 not ``pyplot``: no process-wide backend is chosen at import, and no figure
@@ -18,6 +20,8 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from config import Scenario
+from controller.estimation import wrap
+from hil.analysis.metrics import disagreement, internal_force, robustness_metrics
 from hil.analysis.telemetry import Telemetry
 
 
@@ -141,4 +145,74 @@ def plot_run(scn: Scenario, tel: Telemetry, out: Path) -> dict[str, str]:
     ax.set_ylabel("|ρ − R| (m)")
     ax.legend(fontsize=8)
     save(fig, "radial_error")
+
+    # 7. estimate errors against the truth (issue 10)
+    fig = Figure(figsize=(8, 6))
+    axs = fig.subplots(3, 1, sharex=True)
+    for i in range(1, n + 1):
+        eo = np.hypot(
+            tel.robot_col(i, "est_x_o_m") - tel.col("x_o_m"),
+            tel.robot_col(i, "est_y_o_m") - tel.col("y_o_m"),
+        )
+        ep = np.hypot(
+            tel.robot_col(i, "est_x_m") - tel.robot_col(i, "x_m"),
+            tel.robot_col(i, "est_y_m") - tel.robot_col(i, "y_m"),
+        )
+        eh = wrap(tel.robot_col(i, "est_theta_rad") - tel.robot_col(i, "theta_rad"))
+        axs[0].plot(t, eo * 1e3, lw=0.9, label=f"robot {i}")
+        axs[1].plot(t, ep * 1e3, lw=0.9, label=f"robot {i}")
+        axs[2].plot(t, np.degrees(eh), lw=0.9, label=f"robot {i}")
+    axs[0].set_ylabel("object estimate\nerror (mm)")
+    axs[1].set_ylabel("own position\nerror (mm)")
+    axs[2].set_ylabel("own heading\nerror (°)")
+    axs[2].set_xlabel("t (s)")
+    axs[0].set_title("each robot's estimates against the truth")
+    for ax in axs:
+        _shade(ax, scn)
+        ax.legend(fontsize=8, loc="upper right")
+    save(fig, "estimate_errors")
+
+    # 8. disagreement between the robots' object estimates
+    fig = Figure(figsize=(8, 3.5))
+    ax = fig.subplots()
+    ax.plot(t, disagreement(tel) * 1e3, lw=0.9)
+    if scn.metrics.disagreement_max_m is not None:
+        ax.axhline(scn.metrics.disagreement_max_m * 1e3, color="r", ls="--", lw=1, label="limit")
+        ax.legend(fontsize=8)
+    _shade(ax, scn)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("largest distance between\nobject estimates (mm)")
+    save(fig, "disagreement")
+
+    # 9. internal force along the object
+    fig = Figure(figsize=(8, 3.5))
+    ax = fig.subplots()
+    ax.plot(t, internal_force(scn, tel), lw=0.9)
+    _shade(ax, scn)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("internal force per robot (N)")
+    ax.set_title("robots pushing or pulling against each other (no work on the object)")
+    save(fig, "internal_force")
+
+    # 10. true contour error over time, with the judged windows' RMS
+    fig = Figure(figsize=(8, 3.5))
+    ax = fig.subplots()
+    ax.plot(t, tel.col("radial_err_m") * 1e3, lw=0.8, label="contour error")
+    rob = robustness_metrics(scn, tel)
+    W = rob.get("contour_window_s", scn.metrics.contour_window_s)
+    for j, (w0, v) in enumerate(
+        zip(
+            rob.get("contour_window_starts_s", []), rob.get("contour_window_rms_m", []), strict=True
+        )
+    ):
+        ax.plot([w0, w0 + W], [v * 1e3] * 2, "k", lw=2, label="window RMS" if j == 0 else None)
+    if scn.metrics.contour_rms_max_m is not None:
+        lim = scn.metrics.contour_rms_max_m * 1e3
+        ax.axhline(lim, color="r", ls="--", lw=1, label="limit")
+        ax.axhline(-lim, color="r", ls="--", lw=1)
+    _shade(ax, scn)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("ρ − R (mm)")
+    ax.legend(fontsize=8)
+    save(fig, "contour_error")
     return files

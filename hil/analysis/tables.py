@@ -91,6 +91,7 @@ def print_summary(s: dict[str, Any], files: dict[str, str] | None = None) -> Non
             _fmt(ideal["ideal_radial_rms_before_m"], " mm", 1e3),
             "same windows, no sampling",
         )
+    _robustness_rows(s, row)
     row("augmented energy drift", _fmt(s.get("E_aug_drift_rel"), " %", 100.0))
     row("ΔE vs external work", _fmt(s.get("energy_balance_rel_error"), " %", 100.0))
     row("frames sent / recorded", f"{s.get('frames_sent')} / {s.get('frames_recorded')}")
@@ -100,3 +101,51 @@ def print_summary(s: dict[str, Any], files: dict[str, str] | None = None) -> Non
     c.print(t)
     for name, path in (files or {}).items():
         c.print(f"  {name}: {path}")
+
+
+def _robustness_rows(s: dict[str, Any], row: Callable[..., None]) -> None:
+    """Issue 10's measurements: estimates against the truth, disagreement, internal force,
+    the true contour error after the approach and its drift."""
+    wins = s.get("contour_window_rms_m") or []
+    if wins:
+        row(
+            "contour RMS per window",
+            " / ".join(f"{w * 1e3:.2f}" for w in wins) + " mm",
+            "each ≤ limit, last ≤ growth × first"
+            if "contour_windows" in s.get("checks", {})
+            else "",
+            "contour_windows" if "contour_windows" in s.get("checks", {}) else None,
+        )
+        if "contour_growth" in s.get("checks", {}):
+            row(
+                "contour growth (last / first)", _fmt(s.get("contour_growth")), "", "contour_growth"
+            )
+    for key, name in (
+        ("est_object_err_rms_m", "object estimate error"),
+        ("est_pose_err_rms_m", "own position error"),
+    ):
+        vals = [v for k, v in sorted(s.items()) if k.endswith(key) and v is not None]
+        if vals:
+            row(f"{name} (RMS, per robot)", " / ".join(f"{v * 1e3:.2f}" for v in vals) + " mm")
+    if s.get("disagreement_rms_m") is not None:
+        row(
+            "estimate disagreement RMS (peak)",
+            f"{_fmt(s['disagreement_rms_m'], ' mm', 1e3)} "
+            f"({_fmt(s.get('disagreement_max_m'), ' mm', 1e3)})",
+            "",
+            "disagreement" if "disagreement" in s.get("checks", {}) else None,
+        )
+    if s.get("internal_force_rms_N") is not None:
+        row(
+            "internal force RMS (peak)",
+            f"{_fmt(s['internal_force_rms_N'], ' N')} "
+            f"({_fmt(s.get('internal_force_max_N'), ' N')})",
+        )
+    if s.get("contour_drift_mm_per_m") is not None:
+        row(
+            "contour drift",
+            _fmt(s["contour_drift_mm_per_m"], " mm/m")
+            + f" over {_fmt(s.get('distance_travelled_m'), ' m')}",
+        )
+    if "no_stop" in s.get("checks", {}):
+        row("no safe stop", _fmt(s["checks"]["no_stop"]), "", "no_stop")

@@ -48,6 +48,10 @@ ROBOT_COLUMNS = (
     "qF_dot",
     "k_J",
     "state",
+    # issue 10: the robot's own pose estimate (odometry, fused with its pose sensor)
+    "est_x_m",
+    "est_y_m",
+    "est_theta_rad",
 )
 
 

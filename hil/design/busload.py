@@ -47,7 +47,7 @@ PER_TICK_KINDS = frozenset({K.SYNC, K.ODOMETRY, K.FORCE, K.MOTOR_CMD})
 #: Timing, Latency and PlantTiming carry realtime-loop statistics and are sent
 #: only by the realtime daemons.
 LOCKSTEP_KINDS = frozenset(
-    {K.SUPERVISOR, K.SYNC, K.ODOMETRY, K.FORCE, K.MOTOR_CMD, K.STATUS, K.PLANT_STATUS}
+    {K.SUPERVISOR, K.SYNC, K.ODOMETRY, K.FORCE, K.MOTOR_CMD, K.STATUS, K.PLANT_STATUS, K.POSE}
 )
 
 #: Control-loop facts behind the shipped 500 Hz, shown by ``busload --help``.
@@ -107,7 +107,8 @@ def scenario_frames(
     Status, PlantStatus, Timing, Latency, PlantTiming) follow their DBC cycle times. Nodes
     count those in ticks (:func:`ticks_between`), so the period used is the shorter of the
     DBC cycle and the tick-quantized one (they agree whenever the cycle is a multiple of
-    the control period).
+    the control period). ``R{i}_Pose`` is in the set only for robots with a pose sensor,
+    with the sensor's configured rate quantized to ticks.
 
     Parameters
     ----------
@@ -139,16 +140,24 @@ def scenario_frames(
     T = 1 / Fraction(rate)
     max_dbc = codec.max_robots
     frames = []
+    pose_cfg = [r.pose_sensor for r in scn.robots]
     for kind in MessageKind:
-        if kind is K.POSE:
-            continue  # sent only by a pose sensor; no shipped scenario has one yet
         every = ticks_between(codec, kind, T_s)
         if kind in PER_TICK_KINDS:
             period = T
         else:
             period = min(Fraction(str(codec.cycle_time_s(kind))), every * T)
         robots: Sequence[int | None] = range(1, n + 1) if kind.per_robot else [None]
+        if kind is K.POSE:
+            # sent only for robots with a pose sensor, at its configured rate in ticks
+            # (``hil.emulator.devices.PoseSensor``); extrapolated robots copy the last one's
+            robots = [r for r in robots if _pose_of(pose_cfg, r) is not None]
         for r in robots:
+            if kind is K.POSE:
+                ps = _pose_of(pose_cfg, r)
+                assert ps is not None
+                every = ps.every_ticks(T_s)
+                period = every * T
             if r is None or r <= max_dbc:
                 spec = codec.message_spec(kind, r)
                 name, fid, prio = spec.name, spec.frame_id, (spec.frame_id, 0)
@@ -169,6 +178,13 @@ def scenario_frames(
                 )
             )
     return sorted(frames, key=lambda f: f.priority)
+
+
+def _pose_of(cfg: Sequence[Any], r: int | None) -> Any:
+    """Robot ``r``'s pose sensor config (robots beyond the scenario's: its last robot's)."""
+    if r is None or not cfg:
+        return None
+    return cfg[min(r, len(cfg)) - 1]
 
 
 def lockstep_ticks(scn: Scenario, duration_s: float | None = None) -> int:
@@ -215,13 +231,20 @@ def lockstep_frame_counts(scn: Scenario, duration_s: float, codec: Codec) -> Loc
     """Run ``scn`` in lockstep for ``duration_s`` and count the frames per id in its CAN log.
 
     Disturbances are dropped (they must start inside the run; they do not change the
-    traffic) and the run does not stop on instability, so every tick is on the bus. A
+    traffic), so are pose-sensor dropouts (they only remove frames), and the run does not
+    stop on instability, so every tick is on the bus. A
     frame counts as an event when its tick (timestamp / T_s: lockstep frames carry
     simulated time) is not on its kind's cycle.
     """
     from hil.run.lockstep import RunOptions, run_lockstep
 
-    short = config.with_overrides(scn, {"duration_s": duration_s, "disturbances": []})
+    # dropouts of a pose sensor only remove frames: the count checks the schedule without them
+    nodrop = {
+        f"robots.{i}.pose_sensor.dropout_probability": 0.0
+        for i, r in enumerate(scn.robots)
+        if r.pose_sensor is not None
+    }
+    short = config.with_overrides(scn, {"duration_s": duration_s, "disturbances": [], **nodrop})
     T_s = short.timing.T_s
     every = {f.frame_id: f.every_ticks for f in scenario_frames(short, codec) if f.in_lockstep}
     counts: Counter[int] = Counter()

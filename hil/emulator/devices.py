@@ -177,3 +177,83 @@ class ForceSensor:
         y = max(-r, min(r, y))
         q = self.resolution
         return round(x / q) * q, round(y / q) * q, sx, sy
+
+
+class PoseSensor:
+    """Absolute pose sensor of one robot (overhead camera, UWB, lidar localisation).
+
+    Captures the true axle-centre pose every ``every_ticks`` control ticks and delivers it
+    ``latency_ticks`` later — a capture at tick ``k − L`` goes out at tick ``k``, so frames
+    leave on the ticks that are multiples of ``every_ticks`` and each carries its age. The
+    world stands still before the run (the plant starts at rest), so a capture due before
+    tick 0 is the pose of tick 0. Reading = truth + N(0, σ²) per axis from a seeded
+    generator; a dropout (probability ``dropout``) yields no fix and no frame.
+
+    Parameters
+    ----------
+    every_ticks : int
+        Ticks between captures (≥ 1).
+    latency_ticks : int
+        Capture → transmit latency (ticks, ≥ 0).
+    T_s : float
+        Control period (s).
+    sigma_xy, sigma_heading : float
+        Noise standard deviations (m, rad).
+    dropout : float
+        Probability that a capture yields no fix.
+    seed : int
+        Seed of the noise and dropout generator.
+    """
+
+    __slots__ = ("T_s", "_hist", "dropout", "dropped", "every", "latency", "rng", "sent", "sigma")
+
+    def __init__(
+        self,
+        every_ticks: int,
+        latency_ticks: int,
+        T_s: float,
+        sigma_xy: float,
+        sigma_heading: float,
+        dropout: float,
+        seed: int,
+    ) -> None:
+        if every_ticks < 1 or latency_ticks < 0:
+            raise ValueError(
+                f"pose sensor every_ticks = {every_ticks} (>= 1), "
+                f"latency_ticks = {latency_ticks} (>= 0)"
+            )
+        self.every = every_ticks
+        self.latency = latency_ticks
+        self.T_s = T_s
+        self.sigma = (sigma_xy, sigma_xy, sigma_heading)
+        self.dropout = dropout
+        self.rng = np.random.default_rng(seed)
+        self._hist: deque[tuple[float, float, float]] = deque(maxlen=latency_ticks + 1)
+        self.sent = 0
+        self.dropped = 0
+
+    @property
+    def age_s(self) -> float:
+        """Capture → transmit latency (s), what the frame's AgeMs carries."""
+        return self.latency * self.T_s
+
+    def sample(
+        self, tick: int, pose: tuple[float, float, float]
+    ) -> tuple[float, float, float] | None:
+        """Record the true pose of ``tick``; the fix ``(x, y, θ)`` to send now, or ``None``.
+
+        Call once per tick, in tick order.
+        """
+        self._hist.append(pose)
+        if tick % self.every:
+            return None
+        # every capture draws the same numbers, so dropouts do not shift the noise stream
+        u = float(self.rng.random())
+        n = self.rng.standard_normal(3)
+        if u < self.dropout:
+            self.dropped += 1
+            return None
+        x, y, th = self._hist[0]  # the pose latency ticks ago (or of tick 0)
+        sx, sy, sh = self.sigma
+        self.sent += 1
+        return x + sx * float(n[0]), y + sy * float(n[1]), th + sh * float(n[2])

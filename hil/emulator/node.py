@@ -21,7 +21,7 @@ import can
 
 from config import Scenario
 from dbc import Codec, E2EStatus, MessageKind, PlantState, SupervisorCommand
-from hil.emulator.devices import ForceSensor, JointEncoder, MotorDriver, WheelEncoder
+from hil.emulator.devices import ForceSensor, JointEncoder, MotorDriver, PoseSensor, WheelEncoder
 from hil.emulator.plant import CooperativePlant, Joint, ObjectBody, RobotBody
 from hil.errors import HilInitializationError
 
@@ -119,6 +119,38 @@ class PlantNode:
             self.force_sensors.append(
                 ForceSensor(fs.range_N, fs.resolution_N, fs.noise_std_N, seed=(seed << 8) + i + 1)
             )
+        # absolute pose sensors (issue 10 §3), each seeded from the scenario seed
+        self.pose_sensors: list[PoseSensor | None] = []
+        for i, r in enumerate(scenario.robots):
+            ps = r.pose_sensor
+            if ps is None:
+                self.pose_sensors.append(None)
+                continue
+            sensor = PoseSensor(
+                ps.every_ticks(T),
+                ps.latency_ticks(T),
+                T,
+                ps.noise_std_m,
+                ps.noise_std_rad,
+                ps.dropout_probability,
+                seed=(seed << 8) + 0x40 + i + 1,
+            )
+            age_lo, age_hi = codec.signal_range(K.POSE, "AgeMs")
+            if not sensor.age_s * 1e3 <= age_hi + 1e-9:
+                raise HilInitializationError(
+                    f"robots[{i}].pose_sensor.latency_ms = {ps.latency_ms} is "
+                    f"{sensor.age_s * 1e3:.6g} ms in ticks, beyond R{i + 1}_Pose.AgeMs "
+                    f"[{age_lo}, {age_hi}] ms"
+                )
+            self.pose_sensors.append(sensor)
+        self._tx_pose = [
+            codec.sender(K.POSE, i + 1) if ps is not None else None
+            for i, ps in enumerate(self.pose_sensors)
+        ]
+        self._pose_x_range = codec.signal_range(K.POSE, "X")
+        self._pose_h_max = codec.signal_range(K.POSE, "Heading")[1]
+        self._pose_h_step = float(codec.signal(K.POSE, "Heading").scale)
+        self.pose_out_of_range = 0
         self._tx_odo = [codec.sender(K.ODOMETRY, i + 1) for i in range(n)]
         self._tx_force = [codec.sender(K.FORCE, i + 1) for i in range(n)]
         self._tx_sync = codec.sender(K.SYNC)
@@ -194,6 +226,9 @@ class PlantNode:
                     {"ForceX": fx, "ForceY": fy, "SatX": int(sx), "SatY": int(sy)}, timestamp=t
                 )
             )
+            pose = self._pose_frame(i, tick, t)
+            if pose is not None:
+                out.append(pose)
         out.append(self._tx_sync.message({"Tick": tick}, timestamp=t))
         if tick % self.status_every == 0:
             mask = sum(1 << i for i, d in enumerate(self.drivers) if d.torque_off)
@@ -203,6 +238,29 @@ class PlantNode:
                 )
             )
         return out
+
+    def _pose_frame(self, i: int, tick: int, t: float) -> can.Message | None:
+        """``R{i}_Pose`` of robot ``i`` (0-based) when its pose sensor delivers a fix now."""
+        sensor = self.pose_sensors[i]
+        if sensor is None:
+            return None
+        fix = sensor.sample(tick, self.plant.robot_pose(i))
+        if fix is None:
+            return None
+        x, y, th = fix
+        lo, hi = self._pose_x_range
+        if not (lo <= x <= hi and lo <= y <= hi):
+            self.pose_out_of_range += 1  # outside the localisation system's field: no fix
+            return None
+        h = th % (2.0 * math.pi)
+        if h > self._pose_h_max + 0.5 * self._pose_h_step:
+            h = 0.0  # rounds to 2π: the same heading as 0
+        h = min(h, self._pose_h_max)
+        tx = self._tx_pose[i]
+        assert tx is not None
+        return tx.message(
+            {"X": x, "Y": y, "Heading": h, "AgeMs": round(sensor.age_s * 1e3)}, timestamp=t
+        )
 
     def receive(self, msg: can.Message) -> None:
         """A frame from the bus during the current tick."""

@@ -322,5 +322,8 @@ def _row(
             nr.qF_dot,
             nr.k_J,
             nr.state,
+            nr.est_x_m,
+            nr.est_y_m,
+            nr.est_theta_rad,
         ]
     return row

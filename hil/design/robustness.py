@@ -1,0 +1,184 @@
+"""Robustness table: each error class of an imperfect robot alone, with and without a pose sensor.
+
+For a scenario, the *nominal* case has every error this module knows set to none (exact
+start-pose belief, exact model). Each :data:`ERROR_CLASSES` entry then applies one class
+alone at two magnitudes; every case runs twice, with the scenario's pose sensor (or the
+default one of :class:`config.schema.PoseSensorCfg` when it has none) and with none (dead
+reckoning). Every run is a lockstep run judged by the scenario's own metrics; the table
+reports the true contour RMS after the approach, the internal-force RMS, the RMS
+disagreement of the robots' object estimates and the verdict.
+
+Runs go to a :class:`~concurrent.futures.ProcessPoolExecutor`, as the fault campaign's.
+A class is an override builder: more classes (the plant's calibration errors, a force
+sensor bias) are one entry each.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import config
+from config import Scenario
+from config.schema import PoseSensorCfg
+from hil.run.lockstep import RunOptions, run_lockstep
+
+Overrides = dict[str, Any]
+
+
+def _alternate(n: int) -> list[float]:
+    """+1, −1, +1, … per robot: errors in different directions make the robots disagree."""
+    return [1.0 if i % 2 == 0 else -1.0 for i in range(n)]
+
+
+def _start_position(scn: Scenario, m: float) -> Overrides:
+    out: Overrides = {}
+    for i, sg in enumerate(_alternate(scn.n_robots)):
+        out[f"robots.{i}.start_belief.dx_m"] = sg * m if i % 2 == 0 else 0.0
+        out[f"robots.{i}.start_belief.dy_m"] = sg * m if i % 2 == 1 else 0.0
+    return out
+
+
+def _start_heading(scn: Scenario, m: float) -> Overrides:
+    return {
+        f"robots.{i}.start_belief.dheading_rad": sg * m
+        for i, sg in enumerate(_alternate(scn.n_robots))
+    }
+
+
+def _model_mass(scn: Scenario, m: float) -> Overrides:
+    p = "controller.model_error."
+    return {
+        p + "robot_mass_scale": 1.0 + m,
+        p + "robot_inertia_scale": 1.0 - m,
+        p + "object_mass_scale": 1.0 + m,
+        p + "object_inertia_scale": 1.0 - m,
+    }
+
+
+def _friction_model(scn: Scenario, m: float) -> Overrides:
+    return {"controller.model_error.friction_compensation": 1.0 - m}
+
+
+@dataclass(frozen=True)
+class ErrorClass:
+    """One class of error: how to apply it and its two magnitudes (with a label each)."""
+
+    name: str
+    apply: Callable[[Scenario, float], Overrides]
+    magnitudes: tuple[float, float]
+    labels: tuple[str, str]
+
+
+#: The error classes of the firmware side (issue 10 §2), each alone at two magnitudes.
+ERROR_CLASSES: tuple[ErrorClass, ...] = (
+    ErrorClass("start_position", _start_position, (0.01, 0.05), ("1 cm", "5 cm")),
+    ErrorClass(
+        "start_heading", _start_heading, (math.radians(1.0), math.radians(5.0)), ("1°", "5°")
+    ),
+    ErrorClass("model_mass_inertia", _model_mass, (0.1, 0.3), ("±10 %", "±30 %")),
+    ErrorClass("friction_model", _friction_model, (0.1, 0.3), ("10 % low", "30 % low")),
+)
+
+
+def nominal_overrides(scn: Scenario) -> Overrides:
+    """Every error this module knows set to none: the belief is the truth, the model exact."""
+    out: Overrides = {}
+    for i in range(scn.n_robots):
+        out[f"robots.{i}.start_belief"] = {"dx_m": 0.0, "dy_m": 0.0, "dheading_rad": 0.0}
+    out["controller.model_error"] = {
+        "robot_mass_scale": 1.0,
+        "robot_inertia_scale": 1.0,
+        "object_mass_scale": 1.0,
+        "object_inertia_scale": 1.0,
+        "friction_compensation": 1.0,
+    }
+    return out
+
+
+def pose_overrides(scn: Scenario, with_pose: bool) -> Overrides:
+    """Every robot with the scenario's pose sensor (or the default one), or none."""
+    if not with_pose:
+        return {f"robots.{i}.pose_sensor": None for i in range(scn.n_robots)}
+    base = next((r.pose_sensor for r in scn.robots if r.pose_sensor is not None), None)
+    cfg = (base or PoseSensorCfg()).model_dump(mode="python")
+    return {f"robots.{i}.pose_sensor": dict(cfg) for i in range(scn.n_robots)}
+
+
+@dataclass(frozen=True)
+class RobustnessCase:
+    """One run of the table."""
+
+    error_class: str
+    magnitude: float
+    label: str
+    with_pose: bool
+    overrides: tuple[tuple[str, Any], ...]
+
+
+def cases(scn: Scenario, classes: tuple[ErrorClass, ...] = ERROR_CLASSES) -> list[RobustnessCase]:
+    """The nominal case and every class at both magnitudes, each with and without a pose sensor."""
+    out = []
+    for with_pose in (True, False):
+        out.append(RobustnessCase("nominal", 0.0, "—", with_pose, ()))
+        for ec in classes:
+            for m, lab in zip(ec.magnitudes, ec.labels, strict=True):
+                out.append(
+                    RobustnessCase(ec.name, m, lab, with_pose, tuple(ec.apply(scn, m).items()))
+                )
+    return out
+
+
+def case_scenario(scn: Scenario, case: RobustnessCase, duration_s: float | None) -> Scenario:
+    """``scn`` with no errors, then the case's class and pose sensor applied."""
+    over: Overrides = {**nominal_overrides(scn), **pose_overrides(scn, case.with_pose)}
+    if duration_s is not None:
+        over["duration_s"] = duration_s
+        over["disturbances"] = [
+            d.model_dump(mode="python") for d in scn.disturbances if d.start_s < duration_s
+        ]
+    base = config.with_overrides(scn, over)
+    return config.with_overrides(base, dict(case.overrides)) if case.overrides else base
+
+
+def run_case(
+    scn_data: dict[str, Any], case: RobustnessCase, duration_s: float | None
+) -> dict[str, Any]:
+    """Run one case (in a worker process); a JSON-serialisable row of the table."""
+    scn = case_scenario(config.load_dict(scn_data, source="robustness"), case, duration_s)
+    s = run_lockstep(scn, RunOptions(plots=False)).summary
+    return {
+        "error_class": case.error_class,
+        "magnitude": case.magnitude,
+        "label": case.label,
+        "pose_sensor": case.with_pose,
+        "contour_rms_m": s.get("contour_rms_after_approach_m"),
+        "contour_drift_mm_per_m": s.get("contour_drift_mm_per_m"),
+        "internal_force_rms_N": s.get("internal_force_rms_N"),
+        "disagreement_rms_m": s.get("disagreement_rms_m"),
+        "verdict": s["verdict"],
+        "unstable_reason": s.get("unstable_reason"),
+        "duration_s": s.get("duration_s"),
+    }
+
+
+def run_table(
+    scn: Scenario,
+    selected: list[RobustnessCase] | None = None,
+    *,
+    duration_s: float | None = None,
+    jobs: int | None = None,
+) -> list[dict[str, Any]]:
+    """Every case of :func:`cases` (or ``selected``), ``jobs`` processes at once."""
+    todo = cases(scn) if selected is None else selected
+    data = scn.model_dump(mode="python")
+    jobs = jobs or os.cpu_count() or 1
+    if jobs == 1:
+        return [run_case(data, c, duration_s) for c in todo]
+    with ProcessPoolExecutor(max_workers=jobs) as ex:
+        futures = [ex.submit(run_case, data, c, duration_s) for c in todo]
+        return [f.result() for f in futures]
