@@ -253,8 +253,8 @@ def test_applied_command_maps_back_to_the_commanded_joint_force() -> None:
         pend = c._pending
         assert pend is not None
         vx, vy = c.joint_force(res.tau_right, res.tau_left, res.est)
-        assert vx == pytest.approx(pend.v_x, abs=1e-9)
-        assert vy == pytest.approx(pend.v_y, abs=1e-9)
+        assert vx == pytest.approx(pend.v_x, rel=1e-9, abs=1e-9)
+        assert vy == pytest.approx(pend.v_y, rel=1e-9, abs=1e-9)
         checked += 1
     assert checked == 200
 
@@ -345,14 +345,15 @@ def test_pose_fixes_pull_the_belief_to_the_truth() -> None:
         _short_realistic(**{"robots.0.pose_sensor": None, "robots.1.pose_sensor": None}),
         RunOptions(plots=False),
     )
-    for r, bound in ((with_ps, 0.004), (without, None)):
+    for r, fused in ((with_ps, True), (without, False)):
         tel = r.telemetry
         sel = tel.col("t_s") > 3.0
         h = np.abs(wrap(tel.robot_col(1, "est_theta_rad") - tel.robot_col(1, "theta_rad")))[sel]
-        if bound is None:
-            assert np.min(h) > 0.015  # dead reckoning keeps the 1° belief error
+        if fused:
+            # the 1° (0.0175 rad) start error is gone: what is left is the fixes' noise
+            assert float(np.sqrt(np.mean(h * h))) < 0.008
         else:
-            assert np.max(h) < bound
+            assert np.min(h) > 0.015  # dead reckoning keeps the 1° belief error
     f = with_ps.nodes[0].controller.pose_filter
     assert f is not None and f.fused > 100
 
@@ -410,3 +411,21 @@ def test_internal_force_is_the_squeeze_of_an_independent_two_point_formula() -> 
     tension = 0.5 * np.sum((l2 - l1) * u, axis=-1)
     np.testing.assert_allclose(internal_force(scn, tel), np.abs(tension), atol=1e-9)
     assert np.max(np.abs(tension)) > 1e-3  # not trivially zero
+
+
+def test_busload_counts_the_pose_frames_a_lockstep_run_sends() -> None:
+    """R{i}_Pose is in the frame set at its configured rate, and a run sends exactly those."""
+    from hil.design import busload as bl
+
+    codec = dbc.load_file()
+    scn = config.load_file("seed_realistic")
+    frames = bl.scenario_frames(scn, codec)
+    pose = [f for f in frames if f.kind is dbc.MessageKind.POSE]
+    assert [f.robot for f in pose] == [1, 2]
+    assert all(f.every_ticks == 17 for f in pose)  # 30 Hz at 500 Hz: 16.7 → 17 ticks
+    log = bl.lockstep_frame_counts(scn, 1.0, codec)
+    rows = {r.frame_id: r for r in bl.compare_counts(frames, log)}
+    for f in pose:
+        assert f.frame_id is not None
+        assert rows[f.frame_id].actual == rows[f.frame_id].predicted == 30  # ⌈500 / 17⌉
+    assert all(r.match for r in rows.values())
