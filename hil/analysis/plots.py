@@ -210,6 +210,10 @@ def plot_run(scn: Scenario, tel: Telemetry, out: Path) -> dict[str, str]:
         lim = scn.metrics.contour_rms_max_m * 1e3
         ax.axhline(lim, color="r", ls="--", lw=1, label="limit")
         ax.axhline(-lim, color="r", ls="--", lw=1)
+    after = np.abs(tel.col("radial_err_m")[t >= scn.metrics.approach_s]) * 1e3
+    if after.size and np.all(np.isfinite(after)):
+        top = max(float(np.max(after)) * 1.2, 3e3 * (scn.metrics.contour_rms_max_m or 0.0), 1e-3)
+        ax.set_ylim(-top, top)  # the approach from far off is not what this figure is about
     _shade(ax, scn)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("ρ − R (mm)")

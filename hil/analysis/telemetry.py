@@ -7,6 +7,7 @@ One row per recorded tick; columns are named with units. Written as CSV
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -98,7 +99,8 @@ class Telemetry:
         with path.open(encoding="utf-8") as f:
             names = f.readline().strip().split(",")
         data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-        n = sum(1 for c in names if c.endswith(f"_{ROBOT_COLUMNS[0]}") and c.startswith("r"))
+        first = ROBOT_COLUMNS[0]
+        n = sum(1 for c in names if re.fullmatch(rf"r\d+_{first}", c))
         tel = cls(n, data.shape[0])
         if tel.names != names:
             raise ValueError(f"{path}: unexpected telemetry columns")
