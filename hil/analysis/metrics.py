@@ -144,6 +144,14 @@ def summarize(
     if m.require_no_stop:
         checks["no_stop"] = stop is None
     out["checks"] = checks
+    out["limits"] = {
+        "radial_rms_max_m": m.radial_rms_max_m,
+        "speed_tol": m.speed_tol,
+        "phi_rms_max_rad": m.phi_rms_max_rad,
+        "contour_rms_max_m": m.contour_rms_max_m,
+        "contour_growth_max": m.contour_growth_max,
+        "disagreement_max_m": m.disagreement_max_m,
+    }
     if stop is not None:
         out["safety_stop"] = stop
     if unstable_reason is not None:

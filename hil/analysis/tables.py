@@ -63,27 +63,35 @@ def print_summary(s: dict[str, Any], files: dict[str, str] | None = None) -> Non
         ok = "" if key is None else ("✔" if checks.get(key) else "✘")
         t.add_row(name, value, crit, ok)
 
+    lim = s.get("limits", {})
+    r_lim = f"≤ {_fmt(lim.get('radial_rms_max_m', 0.002), ' mm', 1e3)}"
     row(
         "radial RMS before disturbance",
         _fmt(s.get("radial_rms_before_m"), " mm", 1e3),
-        "≤ 2 mm",
+        r_lim,
         "radial_rms_before",
     )
     if "radial_rms_after_m" in s:
         row(
             "radial RMS after recovery",
             _fmt(s.get("radial_rms_after_m"), " mm", 1e3),
-            "≤ 2 mm",
+            r_lim,
             "radial_rms_after",
         )
         row("recovery time", _fmt(s.get("recovery_time_s"), " s"))
     row(
         "object speed",
         _fmt(s.get("speed_mean_mps"), " m/s", digits=5),
-        f"β·v₀ = {_fmt(s.get('speed_expected_mps'), ' m/s', digits=5)} ± 2 %",
+        f"β·v₀ = {_fmt(s.get('speed_expected_mps'), ' m/s', digits=5)} "
+        f"± {_fmt(lim.get('speed_tol', 0.02), ' %', 100.0)}",
         "speed",
     )
-    row("RMS |φ − φ_d|", _fmt(s.get("phi_rms_before_rad"), " rad"), "≤ 0.01 rad", "phi_rms")
+    row(
+        "RMS |φ − φ_d|",
+        _fmt(s.get("phi_rms_before_rad"), " rad"),
+        f"≤ {_fmt(lim.get('phi_rms_max_rad', 0.01), ' rad')}",
+        "phi_rms",
+    )
     ideal = s.get("ideal_continuous") or {}
     if ideal.get("ideal_radial_rms_before_m") is not None:
         row(
@@ -106,19 +114,23 @@ def print_summary(s: dict[str, Any], files: dict[str, str] | None = None) -> Non
 def _robustness_rows(s: dict[str, Any], row: Callable[..., None]) -> None:
     """Issue 10's measurements: estimates against the truth, disagreement, internal force,
     the true contour error after the approach and its drift."""
+    lim = s.get("limits", {})
     wins = s.get("contour_window_rms_m") or []
     if wins:
         row(
             "contour RMS per window",
             " / ".join(f"{w * 1e3:.2f}" for w in wins) + " mm",
-            "each ≤ limit, last ≤ growth × first"
+            f"each ≤ {_fmt(lim.get('contour_rms_max_m'), ' mm', 1e3)}"
             if "contour_windows" in s.get("checks", {})
             else "",
             "contour_windows" if "contour_windows" in s.get("checks", {}) else None,
         )
         if "contour_growth" in s.get("checks", {}):
             row(
-                "contour growth (last / first)", _fmt(s.get("contour_growth")), "", "contour_growth"
+                "contour growth (last / first)",
+                _fmt(s.get("contour_growth")),
+                f"≤ {_fmt(lim.get('contour_growth_max'))}",
+                "contour_growth",
             )
     for key, name in (
         ("est_object_err_rms_m", "object estimate error"),
@@ -132,7 +144,9 @@ def _robustness_rows(s: dict[str, Any], row: Callable[..., None]) -> None:
             "estimate disagreement RMS (peak)",
             f"{_fmt(s['disagreement_rms_m'], ' mm', 1e3)} "
             f"({_fmt(s.get('disagreement_max_m'), ' mm', 1e3)})",
-            "",
+            f"RMS ≤ {_fmt(lim.get('disagreement_max_m'), ' mm', 1e3)}"
+            if "disagreement" in s.get("checks", {})
+            else "",
             "disagreement" if "disagreement" in s.get("checks", {}) else None,
         )
     if s.get("internal_force_rms_N") is not None:
