@@ -37,8 +37,8 @@ controller:
   # believed path about its start: centimetres apart after half a lap), and PVFC turns
   # the disagreement into opposing tangential forces at the rod's ends — a torque pair.
   # The seeds' PD on the light rod (observer mode, I_o K_p = 0.11 N·m/rad) loses to it
-  # and the rod flips (seed_dead_reckoning at 0.5° or 1°, within 10 s); absorb mode
-  # (I_eff = I_o + M_v Σ|s|² = 0.107 kg·m²) with K_p = 16 has 1.7 N·m/rad.
+  # and the rod flips (seed_dead_reckoning at 0.5° or 1° with k = 20, within 10 s);
+  # absorb mode (I_eff = I_o + M_v Σ|s|² = 0.107 kg·m²) with K_p = 16 has 1.7 N·m/rad.
   rot_comp: absorb
   orientation:
     K_p: 16.0
@@ -58,6 +58,16 @@ controller:
     initial_heading_std_rad: 0.035 # 1° at 2σ
     gate_chi2: 21.1
     history_s: 0.3
+
+field:
+  # A softer pull toward the contour than seed_circle's k = 20 1/m. Robots whose object
+  # estimates disagree by Δr ask for velocities that differ by β v₀ k Δr, and PVFC turns
+  # that into forces against each other through the rod. Measured on seed_dead_reckoning
+  # (120 s, estimates up to 8 cm apart): k = 20 swings the rod 1.9 rad off φ_d for 20 s
+  # per lap (internal force 4.9 N RMS), k = 10 still ≈ 1 rad, k = 5 keeps |φ − φ_d| ≤ 0.12
+  # rad (1.8 N RMS). With the pose sensor k = 5 still tracks to < 0.5 mm; the contour is
+  # reached ≈ 10 s after the start (β v₀ k = 0.5 1/s), before the judged windows.
+  k_per_m: 5.0
 
 metrics:
   # issue 10's criteria: after the approach, the true contour RMS of every 20 s window

@@ -429,3 +429,31 @@ def test_busload_counts_the_pose_frames_a_lockstep_run_sends() -> None:
         assert f.frame_id is not None
         assert rows[f.frame_id].actual == rows[f.frame_id].predicted == 30  # ⌈500 / 17⌉
     assert all(r.match for r in rows.values())
+
+
+# ------------------------------------------------------------------- the shipped scenarios
+@pytest.mark.slow
+def test_seed_realistic_meets_issue_10s_criteria() -> None:
+    """120 s: contour ≤ 10 mm per 20 s window, no growth, φ ≤ 0.02 rad, estimates ≤ 10 mm
+    apart, no stop — each a check of the run's own summary, measured from its telemetry."""
+    scn = config.load_file("seed_realistic")
+    s = run_lockstep(scn, RunOptions(plots=False)).summary
+    assert s["verdict"] == "converged", s["checks"]
+    for key in ("contour_windows", "contour_growth", "disagreement", "no_stop", "phi_rms"):
+        assert s["checks"][key], key
+    assert len(s["contour_window_rms_m"]) == 5  # 10–30, …, 90–110 s
+    assert max(s["contour_window_rms_m"]) <= 0.01
+    assert s["disagreement_rms_m"] <= 0.01
+    assert s["foreign_frames_decoded"] == 0
+
+
+@pytest.mark.slow
+def test_seed_dead_reckoning_is_never_unstable_and_reports_its_drift() -> None:
+    scn = config.load_file("seed_dead_reckoning")
+    s = run_lockstep(scn, RunOptions(plots=False)).summary
+    assert s["verdict"] != "unstable", s.get("unstable_reason")
+    assert s.get("safety_stop") is None
+    assert isinstance(s["contour_drift_mm_per_m"], float)
+    assert s["distance_travelled_m"] > 10.0
+    # dead reckoning from beliefs 2 cm / 2° apart: the estimates really do disagree
+    assert s["disagreement_rms_m"] > 0.01
