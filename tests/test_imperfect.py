@@ -457,3 +457,43 @@ def test_seed_dead_reckoning_is_never_unstable_and_reports_its_drift() -> None:
     assert s["distance_travelled_m"] > 10.0
     # dead reckoning from beliefs 2 cm / 2° apart: the estimates really do disagree
     assert s["disagreement_rms_m"] > 0.01
+
+
+# ------------------------------------------------------------- the gain check's PID model
+def _simulate_pid(scale: float, K_p: float, K_v: float, K_i: float, dt: float, delay: int) -> float:
+    """|φ| growth of the firmware's law (IntegralAction) on φ̈ = a_φ, ZOH, ``delay`` samples."""
+    ia = IntegralAction(scale * K_i, 1e9, dt)  # clamp out of reach: the linear loop
+    phi, w, prev = 0.1, 0.0, 0.1
+    queue = [0.0] * delay
+    peak0 = peak1 = 0.0
+    n = int(60.0 / dt)
+    for k in range(n):
+        rate = (phi - prev) / dt
+        prev = phi
+        e = -phi
+        a = scale * (K_p * e - K_v * rate) + ia.output
+        ia.advance(e, False)
+        queue.append(a)
+        u = queue.pop(0)
+        phi, w = phi + dt * w + 0.5 * dt * dt * u, w + dt * u
+        if k < n // 4:
+            peak0 = max(peak0, abs(phi))
+        elif k >= 3 * n // 4:
+            peak1 = max(peak1, abs(phi))
+    return peak1 / peak0
+
+
+def test_gain_check_models_the_integral_the_firmware_runs() -> None:
+    """The PID loop is conditionally stable: the model's gain interval is the simulation's."""
+    from controller import gains
+
+    K_p, K_v, K_i, dt, delay = 4.0, 4.0, 2.0, 2e-3, 1
+    L = gains.orientation_loop(K_p, K_v, dt, delay, K_i)
+    lo, hi = gains.stable_gain_interval(L, 1.0)
+    assert lo == pytest.approx(K_i / (K_p * K_v), rel=0.02)  # Routh: k K_p K_v > K_i
+    assert _simulate_pid(1.0, K_p, K_v, K_i, dt, delay) < 1e-3
+    assert _simulate_pid(1.3 * lo, K_p, K_v, K_i, dt, delay) < 1.0  # inside: decays
+    assert _simulate_pid(0.7 * lo, K_p, K_v, K_i, dt, delay) > 1.0  # below: grows
+    rep = gains.check_orientation(K_p, K_v, dt, delay, K_i=K_i)
+    assert rep.ok
+    assert rep.margins.gain_db == pytest.approx(20 * math.log10(min(hi, 1.0 / lo)), rel=1e-6)
