@@ -205,6 +205,7 @@ class OrientationCfg(_Model):
 
     * ``K_i`` (1/s³): integral of the φ error; removes the steady error the uncompensated
       friction of the outer and inner robot leaves at speed. 0 = the seeds' PD.
+    * ``integral_band_rad``: integral separation (anti-windup against transients).
     * ``integral_limit_radps2``: anti-windup clamp on the integral's share of a_φ (rad/s²):
       it must cover the torque a friction mismatch puts on the object (seed_circle at
       0.3 m/s: ≈ 0.06 rad/s²), and bounds what robots with inconsistent φ estimates can
@@ -217,6 +218,12 @@ class OrientationCfg(_Model):
     K_v: Annotated[float, _f(0.0, 1e4)] = 4.0
     K_i: Annotated[float, _f(0.0, 1e4)] = 0.0
     integral_limit_radps2: Annotated[float, _f(0.0, 1e3, gt=True)] = 0.5
+    #: integral separation: errors beyond this (rad) are transients, not integrated; 0.1 rad
+    #: is 5× the steady error the seeds' PD leaves at 0.3 m/s (0.021 rad)
+    integral_band_rad: Annotated[float, _f(0.0, math.pi, gt=True)] = 0.1
+    #: … and errors changing faster than this (rad/s): a decaying transient, not a steady
+    #: error; 0.02 rad/s is ≈ 7× the φ̇ quantisation of a 20-bit joint encoder at 500 Hz
+    integral_rate_band_radps: Annotated[float, _f(0.0, 100.0, gt=True)] = 0.02
 
 
 class InternalForceCfg(_Model):

@@ -64,7 +64,8 @@ class OrientationTask:
 
     ``mode = "radial"`` keeps the object's x-axis along ``x_o − c``
     (the seeds' task, ``c`` the field centre); ``"constant"`` holds ``phi``.
-    ``K_i`` (1/s³) and ``integral_limit`` (rad/s²): see
+    ``K_i`` (1/s³), ``integral_limit`` (rad/s²), ``integral_band`` (rad) and
+    ``integral_rate_band`` (rad/s): see
     :class:`controller.orientation.IntegralAction`.
     """
 
@@ -76,6 +77,8 @@ class OrientationTask:
     cy: float = 0.0
     K_i: float = 0.0
     integral_limit: float = 0.5
+    integral_band: float = math.inf
+    integral_rate_band: float = math.inf
 
     def target(self, x_o: float, y_o: float) -> float:
         """φ_d (rad) with the object centre at (x_o, y_o) (m): the task's definition,
@@ -178,6 +181,7 @@ class _Pending(NamedTuple):
     tau_F: float  # flywheel torque of the step
     I_before: float  # the orientation integral before the step advanced it
     e_phi: float  # the φ error the step integrated (rad)
+    e_dot: float  # its rate (rad/s)
     est: Estimate
 
 
@@ -212,7 +216,9 @@ class RobotController:
         )
         self._pose0 = (x0, y0, theta0)
         o = params.orientation
-        self.integral = IntegralAction(o.K_i, o.integral_limit, params.T_s)
+        self.integral = IntegralAction(
+            o.K_i, o.integral_limit, params.T_s, o.integral_band, o.integral_rate_band
+        )
         self._qF_min = FLYWHEEL_MIN_FRAC * math.sqrt(2.0 * params.E_bar / params.M_F)
         self.flywheel_corrections = 0
         self.flywheel_skipped = 0
@@ -292,10 +298,11 @@ class RobotController:
         else:
             phi_d_dot = 0.0
         e_phi = wrap(phi_d - est.phi)
+        e_dot = phi_d_dot - est.phi_dot
         integ = self.integral
-        a_phi = o.K_v * (phi_d_dot - est.phi_dot) + o.K_p * e_phi + integ.output
+        a_phi = o.K_v * e_dot + o.K_p * e_phi + integ.output
         I_before = integ.I
-        integ.advance(e_phi, limited=False)  # as if applied; :meth:`applied` may undo it
+        integ.advance(e_phi, False, e_dot)  # as if applied; :meth:`applied` may undo it
         cphi, sphi = math.cos(est.phi), math.sin(est.phi)
         rx = cphi * p.obj.sx - sphi * p.obj.sy
         ry = sphi * p.obj.sx + cphi * p.obj.sy
@@ -324,7 +331,7 @@ class RobotController:
             vx -= p.M_v * w2 * rx
             vy -= p.M_v * w2 * ry
 
-        self._pending = _Pending(vx, vy, xd, yd, qF, tauF, I_before, e_phi, est)
+        self._pending = _Pending(vx, vy, xd, yd, qF, tauF, I_before, e_phi, e_dot, est)
 
         # step 3: minor loop — the joint becomes a point mass M_v pushed by v − λ
         h = m.joint_offset
@@ -405,7 +412,7 @@ class RobotController:
         if not (math.isfinite(tau_right) and math.isfinite(tau_left)):
             return
         self.integral.I = pend.I_before
-        self.integral.advance(pend.e_phi, limited=True)
+        self.integral.advance(pend.e_phi, True, pend.e_dot)
         vx, vy = self.joint_force(tau_right, tau_left, pend.est)
         power = pend.xdot * (vx - pend.v_x) + pend.ydot * (vy - pend.v_y)
         qF = pend.qF_dot

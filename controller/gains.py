@@ -285,7 +285,8 @@ def orientation_law(K_p: float, K_v: float, dt: float, K_i: float = 0.0) -> ct.S
     PD: the static gain ``[K_p, K_v]``. With integral action
     (:class:`controller.orientation.IntegralAction`, used-then-advanced) one more state:
     ``I[k+1] = I[k] + dt·φ[k]``, output ``K_p φ + K_v φ̇_m + K_i I[k]``. The anti-windup
-    clamp is not in the model: it is inactive in the linear region the margins describe.
+    (clamp, integral separation by error and error rate) is not in the model: it is
+    inactive near the steady state, the linear region the margins describe.
     """
     if K_i == 0.0:
         return ct.ss([], [], [], [[K_p, K_v]], dt)

@@ -154,6 +154,8 @@ def controller_params(scn: Scenario, robot: int) -> CooperativeParams:
             cy=field.cy,
             K_i=o.K_i,
             integral_limit=o.integral_limit_radps2,
+            integral_band=o.integral_band_rad,
+            integral_rate_band=o.integral_rate_band_radps,
         ),
         F_d=c.internal_force.F_d_N,
         k_f=c.internal_force.k_f,

@@ -162,35 +162,45 @@ def test_without_fixes_the_filter_is_dead_reckoning_bit_for_bit() -> None:
 @settings(max_examples=200, deadline=None)
 @given(
     st.lists(
-        st.tuples(st.floats(-5.0, 5.0, allow_nan=False), st.booleans()), min_size=1, max_size=300
+        st.tuples(
+            st.floats(-0.3, 0.3, allow_nan=False),
+            st.floats(-0.1, 0.1, allow_nan=False),
+            st.booleans(),
+        ),
+        min_size=1,
+        max_size=300,
     ),
     st.floats(0.1, 50.0),
     st.floats(0.01, 2.0),
 )
-def test_anti_windup_clamp_and_no_windup_while_limited(
-    seq: list[tuple[float, bool]], K_i: float, limit: float
+def test_anti_windup_clamp_separation_and_no_windup_while_limited(
+    seq: list[tuple[float, float, bool]], K_i: float, limit: float
 ) -> None:
-    ia = IntegralAction(K_i, limit, 0.002)
-    limited_steps = 0
-    for e, limited in seq:
-        before = abs(ia.I)
-        ia.advance(e, limited)
-        assert abs(ia.output) <= limit * (1 + 1e-12)
-        if limited:
-            limited_steps += 1
-            assert abs(ia.I) <= before + 1e-15  # never winds up against a limited actuator
-    _COUNT["limited"] += limited_steps
+    band, rate_band = 0.1, 0.02
+    ia = IntegralAction(K_i, limit, 0.002, band, rate_band)
+    for e, e_dot, limited in seq:
+        before = ia.I
+        ia.advance(e, limited, e_dot)
+        assert abs(ia.output) <= limit * (1 + 1e-12)  # the clamp, whatever the history
+        if abs(e) > band or abs(e_dot) > rate_band:
+            assert ia.I == before  # a transient is not integrated
+            _COUNT["separated"] += 1
+        elif limited:
+            assert abs(ia.I) <= abs(before) + 1e-15  # never winds up against a limited actuator
+            _COUNT["limited"] += 1
+        else:
+            _COUNT["integrated"] += 1
     _COUNT["runs"] += 1
 
 
-_COUNT = {"limited": 0, "runs": 0}
+_COUNT = {"limited": 0, "separated": 0, "integrated": 0, "runs": 0}
 
 
-def test_anti_windup_property_reached_limited_steps() -> None:
-    """The property test above exercised the limited branch (counted, not assumed)."""
-    test_anti_windup_clamp_and_no_windup_while_limited()
+def test_anti_windup_property_reached_every_branch() -> None:
+    """The property test above exercised each branch (counted, not assumed)."""
+    test_anti_windup_clamp_separation_and_no_windup_while_limited()
     assert _COUNT["runs"] >= 100
-    assert _COUNT["limited"] >= 1000
+    assert min(_COUNT["limited"], _COUNT["separated"], _COUNT["integrated"]) >= 50
 
 
 def test_a_held_error_saturates_the_integral_at_its_clamp() -> None:
