@@ -14,17 +14,20 @@ and calls the cooperative law of ``controller/`` once per tick in RUN.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import can
 
 from config import Scenario
 from controller import RobotController, SensorSnapshot, StepResult
+from controller.localization import PoseFix
 from dbc import Codec, MessageKind, MotorMode, NodeState, SupervisorCommand
 from firmware_model.diagnostics import LoopStats
 from firmware_model.errors import NodeInitializationError
 from firmware_model.faults import FaultFlag, FaultLatch
 from firmware_model.inputs import Inputs, NodeCounters
 from firmware_model.outputs import Outputs
-from firmware_model.params import controller_params, firmware_params, initial_pose
+from firmware_model.params import believed_initial_pose, controller_params, firmware_params
 from firmware_model.transition import Events, transition
 
 K = MessageKind
@@ -63,7 +66,7 @@ class ControllerNode:
                 f"R{robot}_Odometry.JointCounts ({1 << jbits})"
             )
         self.controller = RobotController(
-            controller_params(scenario, robot), *initial_pose(scenario, robot)
+            controller_params(scenario, robot), *believed_initial_pose(scenario, robot)
         )
         self.latch = FaultLatch()
         delay = scenario.timing.bus_delay_samples
@@ -75,6 +78,7 @@ class ControllerNode:
             delay,
             self.latch,
             heading=lambda: self.controller.odometry.theta,
+            pose_gate=self._pose_gate(),
         )
         self.inputs.on_torque_off = self._torque_off
         self.outputs = Outputs(codec, robot, fw)
@@ -86,6 +90,21 @@ class ControllerNode:
         self.counters: NodeCounters = self.inputs.counters
         self.require_reset = False  # after an unexpected restart: RUN only after RESET
         self._reset_runtime()
+
+    def _pose_gate(self) -> tuple[Callable[[PoseFix], float | None], float] | None:
+        """The pose filter's distance² of a fix and its χ² gate (None: no pose sensor).
+
+        Looked up on each call, so a restart's fresh filter is the one that judges.
+        """
+        loc = self.controller.params.localization
+        if loc is None:
+            return None
+
+        def distance2(fix: PoseFix) -> float | None:
+            f = self.controller.pose_filter
+            return f.distance2(fix) if f is not None else None
+
+        return distance2, loc.gate_chi2
 
     # ------------------------------------------------------------ state
     def _reset_runtime(self) -> None:
@@ -202,6 +221,8 @@ class ControllerNode:
                 return 0.0, 0.0, MotorMode.OFF
             if lim.saturated:
                 self.counters.saturated_ticks += 1
+            # the law learns what was applied: its flywheel and integral account for it
+            self.controller.applied(lim.right, lim.left, lim.saturated or lim.rate_limited)
             return lim.right, lim.left, MotorMode.TORQUE
         if self.state is NodeState.SAFE_STOP and snap is not None and self.inputs.odometry_fresh:
             # damping needs a fresh wheel speed; with stale odometry, torque off

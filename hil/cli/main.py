@@ -28,6 +28,7 @@ COMMAND_MODULES = (
     "hil.cli.busload",
     "hil.cli.daemons",
     "hil.cli.campaign",
+    "hil.cli.robustness",
 )
 
 

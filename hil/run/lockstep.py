@@ -278,6 +278,7 @@ def _node_rows(nodes: list[Any], plant: PlantNode) -> tuple[list[NodeRow], float
             NodeRow(
                 math.nan, math.nan, math.nan, math.nan, math.nan, math.nan,
                 0.0 if k is None else k, math.nan if st is None else float(st),
+                math.nan, math.nan, math.nan,
             )
         )  # fmt: skip
         e_aug += 0.0 if k is None else k
@@ -426,5 +427,8 @@ def _row(
             j.slip_r if j else math.nan,
             j.slip_l if j else math.nan,
             j.slip_lat if j else math.nan,
+            nr.est_x_m,
+            nr.est_y_m,
+            nr.est_theta_rad,
         ]
     return row
