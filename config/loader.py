@@ -178,7 +178,9 @@ def _describe(err: Mapping[str, Any]) -> str:
     if kind == "union_tag_invalid":
         ctx = err.get("ctx") or {}
         tags = ctx.get("expected_tags", "")
-        return f"{path}.kind = {ctx.get('tag')!r}: unknown fault kind (allowed: {tags})"
+        key = str(ctx.get("discriminator", "'kind'")).strip("'")
+        what = {"kind": "fault kind", "type": "field type"}.get(key, key)
+        return f"{path}.{key} = {ctx.get('tag')!r}: unknown {what} (allowed: {tags})"
     if kind == "extra_forbidden":
         allowed = _allowed_keys(loc[:-1])
         hint = f" (allowed: {', '.join(allowed)})" if allowed else ""
@@ -230,14 +232,16 @@ def _field_info(loc: tuple[int | str, ...]) -> tuple[Any, list[Any]] | None:
 
 
 def _union_member(ann: Any, tag: str) -> Any:
-    """The member of a union of models whose ``kind`` literal is ``tag``, else None."""
+    """The member of a union of models whose ``kind`` (faults) or ``type`` (fields) literal is
+    ``tag``, else None."""
     if typing.get_origin(ann) not in (typing.Union, types.UnionType):
         return None
     for member in typing.get_args(ann):
         if isinstance(member, type) and issubclass(member, BaseModel):
-            fi = member.model_fields.get("kind")
-            if fi is not None and tag in typing.get_args(fi.annotation):
-                return member
+            for key in ("kind", "type"):
+                fi = member.model_fields.get(key)
+                if fi is not None and tag in typing.get_args(fi.annotation):
+                    return member
     return None
 
 

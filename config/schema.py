@@ -159,7 +159,15 @@ class PVFCCfg(_Model):
 
 
 class OrientationCfg(_Model):
-    task: Literal["radial", "constant"] = "radial"
+    """Orientation task (design §4 step 6).
+
+    * ``radial``: the object's x-axis points away from the field's centre (the seeds);
+    * ``constant``: φ_d = ``phi_rad``;
+    * ``tangent``: the object's x-axis along the path's tangent at its closest point,
+      in the direction of travel, plus ``phi_rad`` (an offset: π carries it backwards).
+    """
+
+    task: Literal["radial", "constant", "tangent"] = "radial"
     phi_rad: Annotated[float, _f(-100.0, 100.0)] = 0.0
     K_p: Annotated[float, _f(0.0, 1e4)] = 4.0
     K_v: Annotated[float, _f(0.0, 1e4)] = 4.0
@@ -204,7 +212,52 @@ class SafetyCfg(_Model):
     stuck_frames: Annotated[int, Field(ge=2, le=10000)] = 8
 
 
+class GuardCfg(_Model):
+    """The firmware's passivity guard around the PVFC port (issue 16).
+
+    * ``off``: the law exactly as sampled (today's behaviour, byte for byte);
+    * ``rotation``: the energy-consistent discretisation — per sample the augmented
+      velocity is rotated exactly (the coupling's continuous flow over one period, so
+      ``½q̇_aᵀM_a q̇_a`` is unchanged), from the velocity predicted at the instant the
+      command will act (the configured bus delay and the commands still in flight);
+    * ``tdpa``: a time-domain passivity observer and controller (Ryu & Hannaford): the
+      energy the sampled port generates is observed from the work of the commanded force
+      on the measured displacement and dissipated by a variable damper.
+    """
+
+    mode: Literal["off", "rotation", "tdpa"] = "off"
+    #: rotation: the largest change of the object's velocity per sample the convergence
+    #: rotation may make (m/s² × T_s); it bounds the rotation angle per sample to
+    #: a_max·T_s·√M/|p|. Unset: half of what the robot's wheels can give its share
+    #: (2 τ_max / r_w / (M_v + ρ m) / 2; the seeds' robots: 8.3 m/s²), so the guard never
+    #: asks for a force the torque limits would cut, and still holds the seeds' 10 N push.
+    max_accel_mps2: Annotated[float, _f(0.0, 1e3, gt=True)] | None = None
+    #: tdpa: the damper's largest gain as a fraction of the deadbeat gain M/T_s (a damper
+    #: of M/T_s stops the virtual plant in one sample; more would reverse it)
+    max_damping_frac: Annotated[float, _f(0.0, 1.0, gt=True)] = 0.5
+
+
+class TrackingCfg(_Model):
+    """The time-indexed trajectory-tracking baseline (``controller.law: tracking``).
+
+    The object's reference runs along the path at ``speed_mps``, starting at the foot of
+    the initial position (the initial offset blends out over ``join_s``, the speed ramps
+    up over ``ramp_s``). Each robot tracks its attachment point's reference with PD plus
+    feed-forward on its share ``M_v + ρ_i m``. Unset gains put the error poles at PVFC's
+    two rates: the velocity loop ``λ = 2γβĒ`` and the contour loop ``β v₀ k``
+    (``K_d = λ + βv₀k``, ``K_p = λ·βv₀k``); unset speed is PVFC's own ``β v₀``.
+    """
+
+    speed_mps: Annotated[float, _f(0.0, 100.0, gt=True)] | None = None
+    K_p_per_s2: Annotated[float, _f(0.0, 1e7, gt=True)] | None = None
+    K_d_per_s: Annotated[float, _f(0.0, 1e5, gt=True)] | None = None
+    ramp_s: Annotated[float, _f(0.0, 1e4)] = 1.0
+    join_s: Annotated[float, _f(0.0, 1e4)] = 6.0
+
+
 class ControllerCfg(_Model):
+    #: the translational law: PVFC (the project's) or the tracking baseline
+    law: Literal["pvfc", "tracking"] = "pvfc"
     pvfc: PVFCCfg
     virtual_mass_kg: Annotated[float, _f(0.0, 1e4, gt=True)]
     rot_comp: Literal["observer", "absorb"]
@@ -215,9 +268,14 @@ class ControllerCfg(_Model):
     internal_force: InternalForceCfg = InternalForceCfg()
     model_error: ModelError = ModelError()
     safety: SafetyCfg = SafetyCfg()
+    guard: GuardCfg = GuardCfg()
+    tracking: TrackingCfg = TrackingCfg()
 
 
 # ----------------------------------------------------------------- field
+Vec2pos = Annotated[list[Annotated[float, Field(gt=0.0, le=1e3)]], _Pair]  # sizes (m)
+
+
 class CircleFieldCfg(_Model):
     type: Literal["circle"]
     centre_m: Vec2m = [0.0, 0.0]
@@ -225,6 +283,89 @@ class CircleFieldCfg(_Model):
     speed: Annotated[float, _f(0.0, 100.0, gt=True)] = 1.0
     k_per_m: Annotated[float, _f(0.0, 1e4)]
     direction: Literal["ccw", "cw"] = "ccw"
+
+
+class EllipseFieldCfg(_Model):
+    type: Literal["ellipse"]
+    centre_m: Vec2m = [0.0, 0.0]
+    semi_axes_m: Vec2pos  # [a, b] along the ellipse's own x- and y-axes
+    rotation_rad: Annotated[float, _f(-100.0, 100.0)] = 0.0
+    speed: Annotated[float, _f(0.0, 100.0, gt=True)] = 1.0
+    k_per_m: Annotated[float, _f(0.0, 1e4)]
+    direction: Literal["ccw", "cw"] = "ccw"
+
+
+class RoundedRectangleFieldCfg(_Model):
+    type: Literal["rounded_rectangle"]
+    centre_m: Vec2m = [0.0, 0.0]
+    size_m: Vec2pos  # [width, height] outside the arcs
+    corner_radius_m: Annotated[float, _f(0.0, 500.0, gt=True)]
+    rotation_rad: Annotated[float, _f(-100.0, 100.0)] = 0.0
+    speed: Annotated[float, _f(0.0, 100.0, gt=True)] = 1.0
+    k_per_m: Annotated[float, _f(0.0, 1e4)]
+    direction: Literal["ccw", "cw"] = "ccw"
+
+    @model_validator(mode="after")
+    def _corner(self) -> RoundedRectangleFieldCfg:
+        rmax = 0.5 * min(self.size_m)
+        if self.corner_radius_m > rmax:
+            raise ValueError(
+                f"corner_radius_m = {self.corner_radius_m} is out of range: allowed (0, {rmax:g}]"
+                " (half the smaller side of size_m)"
+            )
+        return self
+
+
+class SplineFieldCfg(_Model):
+    """A closed C² cubic spline through the waypoints (in order, the first not repeated).
+
+    Whether it crosses itself is checked where the field is built (``firmware_model``).
+    """
+
+    type: Literal["spline"]
+    waypoints_m: Annotated[list[Vec2m], Field(min_length=3, max_length=64)]
+    speed: Annotated[float, _f(0.0, 100.0, gt=True)] = 1.0
+    k_per_m: Annotated[float, _f(0.0, 1e4)]
+    direction: Literal["ccw", "cw"] = "ccw"
+
+    @model_validator(mode="after")
+    def _gaps(self) -> SplineFieldCfg:
+        w = self.waypoints_m
+        for i in range(len(w)):
+            a, b = w[i], w[(i + 1) % len(w)]
+            gap = math.hypot(b[0] - a[0], b[1] - a[1])
+            if gap < 1e-3:
+                raise ValueError(
+                    f"waypoints_m[{i}] = {list(a)} and waypoints_m[{(i + 1) % len(w)}] = "
+                    f"{list(b)} are {gap:.3g} m apart: consecutive waypoints must be >= 1 mm "
+                    "apart (the loop closes by itself: do not repeat the first)"
+                )
+        return self
+
+
+class LineFieldCfg(_Model):
+    """A straight line from ``start_m`` through ``goal_m`` (point-to-point transport)."""
+
+    type: Literal["line"]
+    start_m: Vec2m
+    goal_m: Vec2m
+    speed: Annotated[float, _f(0.0, 100.0, gt=True)] = 1.0
+    k_per_m: Annotated[float, _f(0.0, 1e4)]
+
+    @model_validator(mode="after")
+    def _apart(self) -> LineFieldCfg:
+        d = math.hypot(self.goal_m[0] - self.start_m[0], self.goal_m[1] - self.start_m[1])
+        if d < 1e-3:
+            raise ValueError(
+                f"goal_m = {self.goal_m} must be >= 1 mm from start_m = {self.start_m}"
+            )
+        return self
+
+
+FieldCfg = Annotated[
+    CircleFieldCfg | EllipseFieldCfg | RoundedRectangleFieldCfg | SplineFieldCfg | LineFieldCfg,
+    Field(discriminator="type"),
+]
 
 
 # ----------------------------------------------------------- disturbance
@@ -292,7 +433,7 @@ class Scenario(_Model):
     object: ObjectCfg
     robots: Annotated[list[Robot], Field(min_length=2, max_length=8)]
     controller: ControllerCfg
-    field: CircleFieldCfg
+    field: FieldCfg
     disturbances: list[Disturbance] = []
     metrics: MetricsCfg = MetricsCfg()
     gain_check: GainCheckCfg = GainCheckCfg()
@@ -330,6 +471,17 @@ class Scenario(_Model):
                     f"controller.{key} = {shares} sums to {total:.9g}; must sum to 1 "
                     f"within {SUM_TOL}"
                 )
+        c = self.controller
+        if c.law == "tracking" and c.guard.mode != "off":
+            raise ValueError(
+                f"controller.guard.mode = {c.guard.mode!r}: the passivity guard acts on PVFC's "
+                "port; with controller.law = 'tracking' it must be 'off'"
+            )
+        if self.controller.orientation.task == "radial" and self.field.type == "line":
+            raise ValueError(
+                "controller.orientation.task = 'radial' needs a field with a centre "
+                f"(circle, ellipse, rounded_rectangle, spline); field.type = {self.field.type!r}"
+            )
         pv = self.controller.pvfc
         m_v = self.controller.virtual_mass_kg
         v0 = self.field.speed

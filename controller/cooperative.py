@@ -16,10 +16,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 from controller.estimation import Estimate, Odometry, SensorSnapshot, object_estimate, wrap
-from controller.fields import CircleField
+from controller.fields import PathField, heading_rate
 from controller.observer import AccelerationObserver
 from controller.pvfc import FlywheelPVFC
 from controller.robot_model import RobotModel
@@ -61,7 +61,9 @@ class OrientationTask:
     """Orientation PD (design §4 step 6).
 
     ``mode = "radial"`` keeps the object's x-axis along ``x_o − c``
-    (the seeds' task, ``c`` the field centre); ``"constant"`` holds ``phi``.
+    (the seeds' task, ``c`` the field centre); ``"constant"`` holds ``phi``;
+    ``"tangent"`` keeps it along the tangent of ``path`` at the object's
+    closest point, in the direction of travel, plus ``phi`` (an offset).
     """
 
     K_p: float
@@ -70,13 +72,67 @@ class OrientationTask:
     phi: float = 0.0
     cx: float = 0.0
     cy: float = 0.0
+    path: PathField | None = None
+
+    def __post_init__(self) -> None:
+        if self.mode == "tangent" and self.path is None:
+            raise ValueError("OrientationTask: mode 'tangent' needs the path")
 
     def target(self, x_o: float, y_o: float) -> float:
         """φ_d (rad) with the object centre at (x_o, y_o) (m): the task's definition,
         used by the law and by the analysis that judges it."""
         if self.mode == "radial":
             return math.atan2(y_o - self.cy, x_o - self.cx)
+        if self.mode == "tangent":
+            assert self.path is not None
+            f = self.path.foot(x_o, y_o, False)
+            return math.atan2(f.ty, f.tx) + self.phi
         return self.phi
+
+    def target_rate(self, x_o: float, y_o: float, vx: float, vy: float) -> float:
+        """φ̇_d (rad/s) when the object centre moves at (vx, vy) (m/s) from (x_o, y_o).
+
+        ``radial``: the bearing rate ``(Δx v_y − Δy v_x)/|Δ|²`` (0 at the centre);
+        ``tangent``: the rate at which the closest point's tangent turns,
+        ``κ t̂ᵀv/(1 − κe)``; ``constant``: 0.
+        """
+        if self.mode == "radial":
+            dx, dy = x_o - self.cx, y_o - self.cy
+            rho2 = dx * dx + dy * dy
+            return (dx * vy - dy * vx) / rho2 if rho2 > 1e-12 else 0.0
+        if self.mode == "tangent":
+            assert self.path is not None
+            return heading_rate(self.path.foot(x_o, y_o, False), vx, vy)
+        return 0.0
+
+
+class Port(NamedTuple):
+    """The translational law's output of one tick (design §4 step 5).
+
+    ``(v_ax, v_ay)`` is the force on robot i's virtual plant (N); ``energy`` its
+    energy ``k_i`` (J); the desired object velocity is ``beta · (Vx, Vy)`` (m/s).
+    """
+
+    v_ax: float
+    v_ay: float
+    energy: float
+    beta: float
+    Vx: float
+    Vy: float
+
+
+class PortGuard(Protocol):
+    """Something the firmware puts around the PVFC port (``firmware_model.passivity``).
+
+    Called once per tick after the law, with the estimate it used, the flywheel speed
+    before the tick and the law's ``(v_ax, v_ay, q̇_F)``; returns what to use instead.
+    """
+
+    def step(
+        self, est: Estimate, qF0: float, v_ax: float, v_ay: float, qF1: float
+    ) -> tuple[float, float, float]: ...
+
+    def reset(self) -> None: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -89,8 +145,8 @@ class CooperativeParams:
         The controller's model of its own robot.
     obj : ObjectModel
         Object model and this robot's attachment point.
-    field : CircleField
-        Desired velocity field of the object centre.
+    field : PathField
+        Desired velocity field of the object centre (``controller.fields``, ``controller.paths``).
     E_bar, M_F, gamma : float
         PVFC field energy (J), flywheel inertia, gain γ.
     qF_dot0 : float
@@ -113,7 +169,7 @@ class CooperativeParams:
 
     robot: RobotModel
     obj: ObjectModel
-    field: CircleField
+    field: PathField
     E_bar: float
     M_F: float
     gamma: float
@@ -168,10 +224,20 @@ class RobotController:
     x0, y0, theta0 : float
         Initial pose of the robot's axle centre (m, m, rad): the odometry
         origin, known from the task set-up.
+    guard : PortGuard, optional
+        The firmware's passivity guard around the PVFC port (None: the law as sampled).
     """
 
-    def __init__(self, params: CooperativeParams, x0: float, y0: float, theta0: float) -> None:
+    def __init__(
+        self,
+        params: CooperativeParams,
+        x0: float,
+        y0: float,
+        theta0: float,
+        guard: PortGuard | None = None,
+    ) -> None:
         self.params = params
+        self.guard = guard
         self.pvfc = FlywheelPVFC(
             M=params.plant_mass, M_F=params.M_F, E_bar=params.E_bar, gamma=params.gamma
         )
@@ -194,10 +260,16 @@ class RobotController:
         self.observer = AccelerationObserver(self.params.K_ob, self.params.T_s)
         self.qF_dot = self.params.qF_dot0
         self._first = True
+        if self.guard is not None:
+            self.guard.reset()
 
     def energy(self, xdot: float, ydot: float) -> float:
         """Augmented kinetic energy ``k_i`` at object velocity (ẋ, ẏ) (J)."""
         return self.pvfc.energy(xdot, ydot, self.qF_dot)
+
+    def energy_at(self, xdot: float, ydot: float, qF_dot: float) -> float:
+        """``k_i`` at object velocity (ẋ, ẏ) (m/s) and flywheel speed ``qF_dot`` (J)."""
+        return self.pvfc.energy(xdot, ydot, qF_dot)
 
     def estimate(self, snap: SensorSnapshot) -> Estimate:
         """Update odometry with ``snap`` and return the object estimate (step 1)."""
@@ -205,12 +277,28 @@ class RobotController:
         o = self.params.obj
         return object_estimate(self.odometry, snap.t, o.sx, o.sy, snap.force_x, snap.force_y)
 
+    def _translation(self, t: float, est: Estimate) -> Port:
+        """Step 5: PVFC on robot i's share of the object, with its own flywheel.
+
+        ``t`` (s) is unused here (PVFC has no clock); the tracking baseline's reference
+        is indexed by it.
+        """
+        p = self.params
+        xd, yd = est.xdot_o, est.ydot_o
+        qF0 = self.qF_dot
+        Vx, Vy, Vdx, Vdy = p.field.derivative_along(est.x_o, est.y_o, xd, yd)
+        vax, vay, tauF = self.pvfc.torque(xd, yd, self.qF_dot, Vx, Vy, Vdx, Vdy)
+        k = self.pvfc.energy(xd, yd, self.qF_dot)
+        self.qF_dot += tauF * p.T_s / p.M_F
+        if self.guard is not None:  # the firmware's passivity guard around the port
+            vax, vay, self.qF_dot = self.guard.step(est, qF0, vax, vay, self.qF_dot)
+        return Port(vax, vay, k, math.sqrt(max(k, 0.0) / p.E_bar), Vx, Vy)
+
     def step(self, snap: SensorSnapshot) -> StepResult:
         """One control tick: sensors in, unsaturated wheel torques out."""
         p = self.params
         m = p.robot
         est = self.estimate(snap)
-        xd, yd = est.xdot_o, est.ydot_o
 
         # step 2: φ̈ observer (its state runs in both modes, so a mode switch is bumpless)
         if self._first:
@@ -218,11 +306,8 @@ class RobotController:
             self._first = False
         phi_dd = self.observer.update(est.phi_dot)
 
-        # step 5: PVFC on robot i's share of the object, with its own flywheel
-        Vx, Vy, Vdx, Vdy = p.field.derivative_along(est.x_o, est.y_o, xd, yd)
-        vax, vay, tauF = self.pvfc.torque(xd, yd, self.qF_dot, Vx, Vy, Vdx, Vdy)
-        k = self.pvfc.energy(xd, yd, self.qF_dot)
-        self.qF_dot += tauF * p.T_s / p.M_F
+        # step 5: the translational law on robot i's share of the object
+        vax, vay, k, beta, Vx, Vy = self._translation(snap.t, est)
 
         # step 6: orientation as an internal torque pair
         o = p.orientation
@@ -231,8 +316,9 @@ class RobotController:
             dx, dy = est.x_o - o.cx, est.y_o - o.cy
             rho2 = dx * dx + dy * dy
             # φ̇_d along the desired motion β V (seeds eq. 69); φ̈_d = 0 (exact on the contour)
-            beta = math.sqrt(max(k, 0.0) / p.E_bar)
             phi_d_dot = beta * (dx * Vy - dy * Vx) / rho2 if rho2 > 1e-12 else 0.0
+        elif o.mode == "tangent":  # the tangent's turn rate along β V; φ̈_d = 0
+            phi_d_dot = o.target_rate(est.x_o, est.y_o, beta * Vx, beta * Vy)
         else:
             phi_d_dot = 0.0
         a_phi = o.K_v * (phi_d_dot - est.phi_dot) + o.K_p * wrap(phi_d - est.phi)

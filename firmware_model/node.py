@@ -24,7 +24,7 @@ from firmware_model.errors import NodeInitializationError
 from firmware_model.faults import FaultFlag, FaultLatch
 from firmware_model.inputs import Inputs, NodeCounters
 from firmware_model.outputs import Outputs
-from firmware_model.params import controller_params, firmware_params, initial_pose
+from firmware_model.params import build_controller, firmware_params
 from firmware_model.transition import Events, transition
 
 K = MessageKind
@@ -62,9 +62,7 @@ class ControllerNode:
                 f"{fw.joint_counts_per_rev} exceeds the {jbits}-bit "
                 f"R{robot}_Odometry.JointCounts ({1 << jbits})"
             )
-        self.controller = RobotController(
-            controller_params(scenario, robot), *initial_pose(scenario, robot)
-        )
+        self.controller: RobotController = build_controller(scenario, robot)
         self.latch = FaultLatch()
         delay = scenario.timing.bus_delay_samples
         self.inputs = Inputs(

@@ -9,15 +9,31 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from config import Scenario
+from config import ConfigError, Scenario
 from controller import (
     CircleField,
     CooperativeParams,
     ObjectModel,
     OrientationTask,
+    RobotController,
     RobotModel,
     RotComp,
 )
+from controller.fields import PathField
+from controller.paths import EllipseField, LineField, RoundedRectangleField, SplineField
+from controller.tracking import TrackingParams
+
+__all__ = [
+    "FirmwareParams",
+    "PathField",
+    "build_controller",
+    "controller_params",
+    "firmware_params",
+    "initial_pose",
+    "orientation_task",
+    "path_field",
+    "tracking_params",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,16 +132,7 @@ def controller_params(scn: Scenario, robot: int) -> CooperativeParams:
         sy=sy,
         sum_s2=sum(a * a + b_ * b_ for a, b_ in scn.object.attachments_m),
     )
-    f = scn.field
-    field = CircleField(
-        cx=f.centre_m[0],
-        cy=f.centre_m[1],
-        radius=f.radius_m,
-        k=f.k_per_m,
-        speed=f.speed,
-        direction=1 if f.direction == "ccw" else -1,
-    )
-    o = c.orientation
+    field = path_field(scn)
     return CooperativeParams(
         robot=model,
         obj=obj,
@@ -140,12 +147,87 @@ def controller_params(scn: Scenario, robot: int) -> CooperativeParams:
         rot_comp=RotComp(c.rot_comp),
         K_ob=c.observer_gain_per_s,
         T_s=scn.timing.T_s,
-        orientation=OrientationTask(
-            K_p=o.K_p, K_v=o.K_v, mode=o.task, phi=o.phi_rad, cx=field.cx, cy=field.cy
-        ),
+        orientation=orientation_task(scn, field),
         F_d=c.internal_force.F_d_N,
         k_f=c.internal_force.k_f,
     )
+
+
+def path_field(scn: Scenario) -> PathField:
+    """The scenario's velocity field (the task's path), as every robot builds it.
+
+    Raises
+    ------
+    ConfigError
+        When the path cannot be built (a spline through the waypoints that crosses
+        itself); the message names the key.
+    """
+    f = scn.field
+    if f.type == "circle":
+        return CircleField(
+            cx=f.centre_m[0],
+            cy=f.centre_m[1],
+            radius=f.radius_m,
+            k=f.k_per_m,
+            speed=f.speed,
+            direction=1 if f.direction == "ccw" else -1,
+        )
+    if f.type == "line":
+        return LineField(
+            f.start_m[0], f.start_m[1], f.goal_m[0], f.goal_m[1], k=f.k_per_m, speed=f.speed
+        )
+    d = 1 if f.direction == "ccw" else -1
+    if f.type == "ellipse":
+        return EllipseField(
+            f.centre_m[0],
+            f.centre_m[1],
+            f.semi_axes_m[0],
+            f.semi_axes_m[1],
+            k=f.k_per_m,
+            speed=f.speed,
+            direction=d,
+            rotation=f.rotation_rad,
+        )
+    if f.type == "rounded_rectangle":
+        return RoundedRectangleField(
+            f.centre_m[0],
+            f.centre_m[1],
+            f.size_m[0],
+            f.size_m[1],
+            f.corner_radius_m,
+            k=f.k_per_m,
+            speed=f.speed,
+            direction=d,
+            rotation=f.rotation_rad,
+        )
+    try:
+        return SplineField(f.waypoints_m, k=f.k_per_m, speed=f.speed, direction=d)
+    except ValueError as e:
+        raise ConfigError(scn.name, [f"field.waypoints_m: {e}"]) from None
+
+
+def orientation_task(scn: Scenario, field: PathField | None = None) -> OrientationTask:
+    """The scenario's orientation task as every controller runs it (its ``target`` is φ_d)."""
+    o = scn.controller.orientation
+    path = field if field is not None else path_field(scn)
+    cx, cy = path.centre or (0.0, 0.0)
+    return OrientationTask(
+        K_p=o.K_p, K_v=o.K_v, mode=o.task, phi=o.phi_rad, cx=cx, cy=cy, path=path
+    )
+
+
+def build_controller(scn: Scenario, robot: int) -> RobotController:
+    """Robot ``robot``'s law as its firmware runs it: PVFC (with the configured passivity
+    guard around its port) or the tracking baseline (``controller.law``)."""
+    params = controller_params(scn, robot)
+    pose = initial_pose(scn, robot)
+    if scn.controller.law == "tracking":
+        from controller.tracking import TrackingController
+
+        return TrackingController(params, *pose, tracking=tracking_params(scn, params))
+    from firmware_model.passivity import make_guard
+
+    return RobotController(params, *pose, guard=make_guard(scn, robot, params))
 
 
 def initial_pose(scn: Scenario, robot: int) -> tuple[float, float, float]:
@@ -163,4 +245,30 @@ def initial_pose(scn: Scenario, robot: int) -> tuple[float, float, float]:
         p.x_m + c * sx - s * sy - h * math.cos(th),
         p.y_m + s * sx + c * sy - h * math.sin(th),
         th,
+    )
+
+
+def tracking_params(scn: Scenario, params: CooperativeParams | None = None) -> TrackingParams:
+    """The tracking baseline's reference and gains (``controller.tracking``), with unset
+    values derived from PVFC's own: speed ``β v₀`` and error poles at ``λ = 2γβĒ`` and
+    ``β v₀ k`` (``K_d = λ + βv₀k``, ``K_p = λ βv₀k``)."""
+    from controller.gains import pvfc_rate
+
+    params = params if params is not None else controller_params(scn, 1)
+    tr = scn.controller.tracking
+    pv = scn.controller.pvfc
+    beta = math.sqrt(0.5 * pv.flywheel_inertia * pv.flywheel_speed0**2 / pv.E_bar_J)
+    lam = pvfc_rate(pv.gamma, pv.E_bar_J, pv.flywheel_inertia, pv.flywheel_speed0)
+    contour = beta * params.field.speed * params.field.k
+    p0 = scn.object.initial_pose
+    return TrackingParams(
+        path=params.field,
+        x0=p0.x_m,
+        y0=p0.y_m,
+        s0=params.field.foot(p0.x_m, p0.y_m).s,
+        speed=tr.speed_mps if tr.speed_mps is not None else beta * params.field.speed,
+        K_p=tr.K_p_per_s2 if tr.K_p_per_s2 is not None else lam * contour,
+        K_d=tr.K_d_per_s if tr.K_d_per_s is not None else lam + contour,
+        ramp_s=tr.ramp_s,
+        join_s=tr.join_s,
     )

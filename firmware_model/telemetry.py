@@ -19,9 +19,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from config import Scenario
-from controller import RobotController
 from firmware_model.node import ControllerNode
-from firmware_model.params import controller_params, initial_pose
+from firmware_model.params import build_controller
 
 
 class NodeRow(NamedTuple):
@@ -63,7 +62,7 @@ def node_row(node: ControllerNode) -> NodeRow:
 
 def energy_function(scn: Scenario, robot: int) -> Callable[[float, float, float], float]:
     """Robot ``robot``'s augmented energy ``k_i(ẋ_o, ẏ_o, q̇_F)`` (J), the node's own formula."""
-    return RobotController(controller_params(scn, robot), *initial_pose(scn, robot)).pvfc.energy
+    return build_controller(scn, robot).energy_at
 
 
 class NodeTelemetry:

@@ -78,13 +78,12 @@ def ideal_translation(scn: Scenario, dt: float = 1e-3, every: int = 2) -> Baseli
         state = state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         t = (k + 1) * dt
     a = np.array(rows)
-    cx, cy = field.cx, field.cy
     return BaselineResult(
         t=a[:, 0],
         x=a[:, 1],
         y=a[:, 2],
         speed=np.hypot(a[:, 3], a[:, 4]),
-        radial_err=np.hypot(a[:, 1] - cx, a[:, 2] - cy) - field.radius,
+        radial_err=np.array([field.radial_error(float(x), float(y)) for x, y in a[:, 1:3]]),
     )
 
 

@@ -21,16 +21,16 @@ import numpy as np
 from config import Scenario
 from controller import OrientationTask
 from controller.estimation import wrap
+from controller.fields import PathField
 from dbc import STOPPED_STATES, NodeState
+from firmware_model import params
 from firmware_model.reports import json_safe
 from hil.analysis.telemetry import Telemetry
 
 
-def orientation_task(scn: Scenario) -> OrientationTask:
+def orientation_task(scn: Scenario, path: PathField | None = None) -> OrientationTask:
     """The scenario's orientation task as the controllers run it (its ``target`` is φ_d)."""
-    o = scn.controller.orientation
-    c = scn.field.centre_m
-    return OrientationTask(K_p=o.K_p, K_v=o.K_v, mode=o.task, phi=o.phi_rad, cx=c[0], cy=c[1])
+    return params.orientation_task(scn, path)
 
 
 @dataclass(frozen=True)
@@ -82,6 +82,8 @@ def summarize(
     out: dict[str, Any] = {"scenario": scn.name, "duration_s": t_end, "ticks": int(t.size)}
     b = sel(w.before)
     beta = float(np.sqrt(np.mean(k_sum[b]) / ebar_sum)) if b.any() else math.nan
+    if scn.controller.law == "tracking":  # the clock sets the speed, not an energy
+        beta = params.tracking_params(scn).speed / v0
     mean_speed = float(np.mean(speed[b])) if b.any() else math.nan
     out["window_before_s"] = list(w.before)
     out["radial_rms_before_m"] = _rms(er[b])

@@ -18,7 +18,26 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from config import Scenario
+from controller.fields import PathField
+from firmware_model.params import path_field
 from hil.analysis.telemetry import Telemetry
+
+
+def path_polyline(
+    path: PathField, x: np.ndarray, y: np.ndarray, n: int = 600
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points of ``path`` to draw (m): the whole loop, or for an open path the stretch
+    between the feet of the first and the farthest recorded positions (± 10 %)."""
+    L = path.length
+    if math.isfinite(L):
+        s = np.linspace(0.0, L, n)
+    else:
+        ss = [path.foot(float(a), float(b)).s for a, b in zip(x, y, strict=True)] or [0.0]
+        lo, hi = min(ss), max(ss)
+        pad = 0.1 * max(hi - lo, 1.0)
+        s = np.linspace(lo - pad, hi + pad, n)
+    pts = [path.point_at(float(v)) for v in s]
+    return np.array([p.x for p in pts]), np.array([p.y for p in pts])
 
 
 def _shade(ax: Axes, scn: Scenario) -> None:
@@ -44,15 +63,8 @@ def plot_run(scn: Scenario, tel: Telemetry, out: Path) -> dict[str, str]:
     # 1. trajectories
     fig = Figure(figsize=(6.5, 6.0))
     ax = fig.subplots()
-    f = scn.field
-    a = np.linspace(0, 2 * math.pi, 400)
-    ax.plot(
-        f.centre_m[0] + f.radius_m * np.cos(a),
-        f.centre_m[1] + f.radius_m * np.sin(a),
-        "k--",
-        lw=1,
-        label="desired circle",
-    )
+    px, py = path_polyline(path_field(scn), tel.col("x_o_m"), tel.col("y_o_m"))
+    ax.plot(px, py, "k--", lw=1, label=f"desired {scn.field.type.replace('_', ' ')}")
     ax.plot(tel.col("x_o_m"), tel.col("y_o_m"), lw=1.6, label="object centre")
     for i in range(1, n + 1):
         ax.plot(tel.robot_col(i, "x_m"), tel.robot_col(i, "y_m"), lw=0.9, label=f"robot {i}")
@@ -138,7 +150,7 @@ def plot_run(scn: Scenario, tel: Telemetry, out: Path) -> dict[str, str]:
     ax.axhline(scn.metrics.radial_rms_max_m, color="r", ls="--", lw=1, label="2 mm")
     _shade(ax, scn)
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("|ρ − R| (m)")
+    ax.set_ylabel("distance to the path (m)")
     ax.legend(fontsize=8)
     save(fig, "radial_error")
     return files

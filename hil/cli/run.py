@@ -82,7 +82,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         ]
         res.summary["frames_sent"] += inj.frames_sent
         write_json(Path(res.files["summary"]), res.summary)
-    if not args.no_baseline and res.summary["verdict"] != "unstable":
+    if (
+        not args.no_baseline
+        and res.summary["verdict"] != "unstable"
+        and scn.controller.law == "pvfc"  # the ideal loop is PVFC's, not the tracking law's
+    ):
         from hil.analysis.baseline import compare
 
         # the ideal continuous-time loop, for "how close does the HIL get"

@@ -57,6 +57,7 @@ import numpy as np
 import config
 from config import Scenario
 from controller import gains
+from firmware_model.params import orientation_task, path_field
 from hil.design.gaincheck import check_scenario
 
 SWEEPS = ("pvfc", "mu", "g")
@@ -137,20 +138,22 @@ def positions(n: int, sweep: str) -> list[float]:
 
 # ------------------------------------------------------------- derived scenarios
 def _on_contour(scn: Scenario) -> dict[str, Any]:
-    """Object on the field's circle with the rod radial, every robot heading tangent (CCW)."""
-    f = scn.field
+    """Object on the path's origin with the rod as the orientation task wants it, every robot
+    heading along the travel (on the seeds' circle: at (R, 0), rod radial, heading π/2)."""
+    path = path_field(scn)
+    f = path.point_at(0.0)
     ov: dict[str, Any] = {
         "disturbances": [],
         "object.initial_pose": {
-            "x_m": f.centre_m[0] + f.radius_m,
-            "y_m": f.centre_m[1],
-            "phi_rad": 0.0,
+            "x_m": f.x,
+            "y_m": f.y,
+            "phi_rad": orientation_task(scn, path).target(f.x, f.y),
         },
     }
     # the loop's own divergence is what a sweep measures, not the firmware's reaction to
     # it: the odometry plausibility gate would stop a diverging run in SAFE_STOP first
     ov["controller.safety.odometry_gate_mps2"] = 5e4
-    heading = math.pi / 2 if f.direction == "ccw" else -math.pi / 2
+    heading = math.atan2(f.ty, f.tx)
     for i in range(scn.n_robots):
         ov[f"robots.{i}.initial.heading_rad"] = heading
     return ov

@@ -19,6 +19,7 @@ import config
 from config import Scenario
 from dbc import NodeState
 from dbc import load_file as load_dbc
+from firmware_model.params import path_field
 from hil.faults.injector import FaultInjector
 from hil.run.lockstep import RunOptions, run_lockstep
 
@@ -172,6 +173,7 @@ class Probe:
     _stopped_since: float | None = None
     _plant_events: int = 0
     _watch: dict[str, int] = field(default_factory=dict)
+    _path: Any = None
 
     def on_tick(self, k: int, nodes: list[Any], plant: Any) -> None:
         self.injector.on_tick(k, nodes, plant)
@@ -193,11 +195,9 @@ class Probe:
         if self.w_wheel_at_fault is None:
             self.w_wheel_at_fault = p.work[0]
         x, y, _ = p.pose
-        f = plant.scn.field
-        self.max_radial_after = max(
-            self.max_radial_after,
-            abs(math.hypot(x - f.centre_m[0], y - f.centre_m[1]) - f.radius_m),
-        )
+        if self._path is None:
+            self._path = path_field(plant.scn)
+        self.max_radial_after = max(self.max_radial_after, abs(self._path.radial_error(x, y)))
         if self.detected_at is None:
             who = self._detector(nodes, plant)
             if who:

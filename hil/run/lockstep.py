@@ -29,6 +29,7 @@ from dbc import Codec, MessageKind
 from dbc import load_file as load_dbc
 from firmware_model.bus import can_filters, drain, open_bus
 from firmware_model.node import ControllerNode
+from firmware_model.params import PathField, path_field
 from firmware_model.reports import write_json
 from firmware_model.scheduler import (
     FixedRateLoop,
@@ -176,6 +177,9 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
     }
     # measured at each node's decoders (frames of another robot that reached one): must be 0
     summary["foreign_frames_decoded"] = sum(nd.counters.foreign_decoded for nd in nodes)
+    guards = guard_summary(nodes)
+    if guards is not None:
+        summary["guard"] = guards
     res = RunResult(summary, tel, nodes, plant, sent, recorder.count, wall)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
@@ -223,7 +227,8 @@ class PlantTicker:
         self.telemetry = Telemetry(scn.n_robots, self.n_ticks // self.every + 1)
         self.monitor = make_monitor(scn)
         self.supervisor = Supervisor(scn, codec)
-        self._phi_target = orientation_task(scn).target
+        self._path = path = path_field(scn)
+        self._phi_target = orientation_task(scn, path).target
 
     def supervisor_frames(self, k: int) -> list[can.Message]:
         """The team supervisor's frame of tick ``k``, when one is due (cycle or change)."""
@@ -250,7 +255,9 @@ class PlantTicker:
         t = k * self.T_s
         plant = self.plant
         if k % self.every == 0:
-            self.telemetry.append(_row(self.scn, plant, node_rows, t, e_aug, self._phi_target))
+            self.telemetry.append(
+                _row(self.scn, plant, node_rows, t, e_aug, self._phi_target, self._path)
+            )
         p = plant.plant
         unstable = self.monitor.update(t, plant.tau, p.velocity, e_aug, p.work[2])
         if not unstable:
@@ -272,17 +279,17 @@ def _row(
     t: float,
     e_aug: float,
     phi_target: Callable[[float, float], float],
+    path: PathField,
 ) -> list[float]:
     """One telemetry row (``hil.analysis.telemetry`` column order): the truth and each node's own.
 
-    ``e_aug`` is Σ k_i at the true object velocity; ``phi_target`` the task's φ_d.
+    ``e_aug`` is Σ k_i at the true object velocity; ``phi_target`` the task's φ_d; the radial
+    error is the signed distance of the object centre to ``path`` (positive outside).
     """
     p = plant.plant
     x, y, phi = p.pose
     phi_d = phi_target(x, y)
     vx, vy, w = p.velocity
-    f = scn.field
-    dx, dy = x - f.centre_m[0], y - f.centre_m[1]
     fe = plant.disturbance(t)
     row = [
         t,
@@ -292,7 +299,7 @@ def _row(
         vx,
         vy,
         w,
-        math.hypot(dx, dy) - f.radius_m,
+        path.radial_error(x, y),
         math.hypot(vx, vy),
         phi_d,
         e_aug,
@@ -324,3 +331,22 @@ def _row(
             nr.state,
         ]
     return row
+
+
+def guard_summary(nodes: list[ControllerNode]) -> dict[str, Any] | None:
+    """Each robot's passivity-guard statistics (``firmware_model.passivity``) and their sums,
+    or None when no node runs a guard."""
+    robots = {
+        f"r{nd.robot}": g.stats.as_dict()
+        for nd in nodes
+        if (g := getattr(nd.controller, "guard", None)) is not None
+    }
+    if not robots:
+        return None
+    mode = next(g.mode for nd in nodes if (g := getattr(nd.controller, "guard", None)))
+    return {
+        "mode": mode,
+        "removed_J": sum(float(v["removed_J"]) for v in robots.values()),
+        "max_generated_J": sum(float(v["max_generated_J"]) for v in robots.values()),
+        "robots": robots,
+    }
