@@ -232,6 +232,12 @@ class GuardCfg(_Model):
     #: (2 τ_max / r_w / (M_v + ρ m) / 2; the seeds' robots: 8.3 m/s²), so the guard never
     #: asks for a force the torque limits would cut, and still holds the seeds' 10 N push.
     max_accel_mps2: Annotated[float, _f(0.0, 1e3, gt=True)] | None = None
+    #: rotation: the velocity the rotation starts from blends the measurement with the model's
+    #: prediction from the guard's own commands, v̂ = p + L (measured − p); 1 = the measurement
+    #: alone. 0.5 halves how much sensor noise a high-gain loop passes on (the seeds' γ = 1 at
+    #: 1 kHz turns the 20-bit joint encoder's ±6 mrad/s of φ̇ into torque chatter) for an
+    #: observer pole at 0.5 per sample; with exact models it does not move the loop's poles.
+    velocity_gain: Annotated[float, _f(0.0, 1.0, gt=True)] = 0.5
     #: tdpa: the damper's largest gain as a fraction of the deadbeat gain M/T_s (a damper
     #: of M/T_s stops the virtual plant in one sample; more would reverse it)
     max_damping_frac: Annotated[float, _f(0.0, 1.0, gt=True)] = 0.5
@@ -421,6 +427,12 @@ class GainCheckCfg(_Model):
     max_mu_frac: Annotated[float, _f(0.0, 1.0, gt=True)] = 0.75
     #: φ̈ compensation (observer mode): g at most this fraction of g_max
     max_g_frac: Annotated[float, _f(0.0, 1.0, gt=True)] = 0.9
+    #: path: the field's rate along the motion on the path, β v₀ √(κ_max² + k²), at most
+    #: this fraction of PVFC's rate λ (the PVFC check treats the field as constant)
+    max_field_rate_frac: Annotated[float, _f(0.0, 1.0, gt=True)] = 0.25
+    #: guarded PVFC (rotation): samples of delay beyond the configured one the guarded loop
+    #: must tolerate (its predictor assumes the configured delay; realtime loops jitter)
+    guard_delay_margin_samples: Annotated[int, Field(ge=0, le=8)] = 1
 
 
 # --------------------------------------------------------------- scenario

@@ -22,8 +22,10 @@ account of the port's energy (:class:`PortObserver`).
     ``|p|`` — the augmented energy — is unchanged by construction. The rotation
     starts from the velocity predicted for the instant the command acts: the
     interval-average velocity, plus half the last applied command and all
-    commands still in flight (``bus_delay_samples``). The convergence rotation
-    per sample is bounded by ``max_accel_mps2·T_s·√M/|p|`` (rad).
+    commands still in flight (``bus_delay_samples``); that velocity at ``t_k`` is
+    blended with the guard's own model prediction (``velocity_gain``, a one-pole
+    observer on the known commands). The convergence rotation per sample is
+    bounded by ``max_accel_mps2·T_s·√M/|p|`` (rad).
 :class:`TdpaGuard` — time-domain passivity observer and controller (Ryu & Hannaford 2002)
     Keeps the law's command; when the observer shows the port has generated
     energy, adds a damper ``−α ẋ_m`` sized to dissipate it within one sample
@@ -178,16 +180,30 @@ class RotationGuard(_Guard):
         Bus delay (samples).
     max_accel : float
         Largest velocity change per sample of the convergence rotation (m/s² × T_s).
+    velocity_gain : float
+        Observer gain L in (0, 1] of the velocity at ``t_k``; 1: the measurement alone.
     """
 
     mode = "rotation"
 
     def __init__(
-        self, pvfc: FlywheelPVFC, field: PathField, T_s: float, delay: int, max_accel: float
+        self,
+        pvfc: FlywheelPVFC,
+        field: PathField,
+        T_s: float,
+        delay: int,
+        max_accel: float,
+        velocity_gain: float = 1.0,
     ) -> None:
         super().__init__(pvfc, T_s, delay)
         self.field = field
         self.max_accel = max_accel
+        self.velocity_gain = velocity_gain
+        self._v: tuple[float, float] | None = None
+
+    def reset(self) -> None:
+        super().reset()
+        self._v = None
 
     def step(
         self, est: Estimate, qF0: float, v_ax: float, v_ay: float, qF1: float
@@ -195,10 +211,17 @@ class RotationGuard(_Guard):
         ob = self.observer
         pv, T, d = self.pvfc, self.T, self.delay
         M, MF = pv.M, pv.M_F
+        acting = ob.in_flight[0] if len(ob.in_flight) > d else (0.0, 0.0, 0.0, 0.0)
         hx, hy, fx, fy = ob.velocity_in_flight(M, T)  # before booking pops the acting one
         ob.book(est.x_o, est.y_o, qF0, qF0)  # the flywheel is booked below, once decided
-        # the velocity at t_k, and when this tick's command starts to act (t_{k+d})
+        # the velocity at t_k: measured (interval average + half the acting command), blended
+        # with the model's prediction from the last tick (known command, own share)
         x1, y1 = est.xdot_o + hx, est.ydot_o + hy
+        if self._v is not None and self.velocity_gain < 1.0:
+            L = self.velocity_gain
+            px, py = self._v[0] + acting[0] * T / M, self._v[1] + acting[1] * T / M
+            x1, y1 = px + L * (x1 - px), py + L * (y1 - py)
+        self._v = (x1, y1)
         x0, y0 = x1 + fx, y1 + fy
         px_, py_ = est.x_o + d * T * 0.5 * (x1 + x0), est.y_o + d * T * 0.5 * (y1 + y0)
         vx, vy, qF = self.rotate(px_, py_, x0, y0, qF0)
@@ -321,7 +344,9 @@ def make_guard(
     pvfc = FlywheelPVFC(M=params.plant_mass, M_F=params.M_F, E_bar=params.E_bar, gamma=params.gamma)
     d = scn.timing.bus_delay_samples
     if g.mode == "rotation":
-        return RotationGuard(pvfc, params.field, params.T_s, d, max_accel(scn, robot, params))
+        return RotationGuard(
+            pvfc, params.field, params.T_s, d, max_accel(scn, robot, params), g.velocity_gain
+        )
     return TdpaGuard(pvfc, params.T_s, d, g.max_damping_frac)
 
 

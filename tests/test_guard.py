@@ -49,18 +49,25 @@ def simulate(
     steps: int = 3000,
     field: object | None = None,
     start: tuple[float, float, float, float] = (0.0, 0.3, 0.0, 0.0),
+    true_delay: int | None = None,
+    velocity_gain: float = 1.0,
 ) -> dict[str, np.ndarray]:
-    """The sampled virtual-plant loop; returns the plant's energy, velocity error, commands."""
+    """The sampled virtual-plant loop; returns the plant's energy, velocity error, commands.
+
+    ``delay`` is what the guard is configured with; the plant's commands act after
+    ``true_delay`` samples (default: the same).
+    """
+    true_delay = delay if true_delay is None else true_delay
     pv = _pvfc(lam_T, T)
     f = field if field is not None else LineField(0.0, 0.0, 1.0, 0.0, k=2.0)
     g = None
     if guard == "rotation":
-        g = RotationGuard(pv, f, T, delay, max_accel=1e9)
+        g = RotationGuard(pv, f, T, delay, max_accel=1e9, velocity_gain=velocity_gain)
     elif guard == "tdpa":
         g = TdpaGuard(pv, T, delay, max_damping_frac=0.5)
     x, y, xd, yd = start
     qF = math.sqrt(2 * 50.0 / MF)
-    queue: deque[tuple[float, float]] = deque([(0.0, 0.0)] * delay)
+    queue: deque[tuple[float, float]] = deque([(0.0, 0.0)] * true_delay)
     px, py = x, y
     e_start = 0.5 * M * (xd * xd + yd * yd) + 0.5 * MF * qF * qF
     energy, committed, err, force = [], [], [], []
@@ -88,7 +95,7 @@ def simulate(
         yd += ay / M * T
         energy.append(0.5 * M * (xd * xd + yd * yd) + 0.5 * MF * qF * qF)
         # with the commands still in flight: what the flywheel has already paid for
-        fx = xd + sum(c[0] for c in queue) * T / M
+        fx = xd + sum(c[0] for c in queue) * T / M  # (exact when true_delay = delay)
         fy = yd + sum(c[1] for c in queue) * T / M
         committed.append(0.5 * M * (fx * fx + fy * fy) + 0.5 * MF * qF * qF)
         beta = math.sqrt(energy[-1] / EBAR)
@@ -104,14 +111,15 @@ def simulate(
     }
 
 
+@pytest.mark.parametrize("L", [1.0, 0.5])
 @pytest.mark.parametrize("lam_T", [0.5, 1.0, 2.0, 5.0])
 @pytest.mark.parametrize("delay", [0, 1, 2])
 def test_rotation_guard_converges_for_any_gain_and_keeps_the_energy(
-    lam_T: float, delay: int
+    lam_T: float, delay: int, L: float
 ) -> None:
     """The energy including the commands in flight is exact; the plant's own energy differs
     from it only by the work still in flight (d samples of commands), and ends equal."""
-    r = simulate("rotation", lam_T, delay)
+    r = simulate("rotation", lam_T, delay, velocity_gain=L)
     e0 = float(r["e_start"])
     assert np.max(np.abs(r["committed"] - e0)) <= 1e-9 * e0  # exactly, up to rounding
     in_flight = (delay + 1) * 2e-3 * np.max(r["force"]) * 0.35  # |v| T |ẋ| per sample, ≤ d + 1
@@ -129,6 +137,37 @@ def test_the_sampled_euler_law_diverges_beyond_the_bound(lam_T: float) -> None:
     # and energy is created (the passivity the guard restores)
     e = r["energy"]
     assert not np.isfinite(e[-1]) or e[-1] > 1.01 * e[0]
+
+
+@pytest.mark.parametrize(
+    "lam_T, delay, extra, L",
+    [
+        (1.0, 1, 1, 1.0),
+        (5.0, 1, 2, 1.0),
+        (2.0, 1, 2, 1.0),
+        (5.0, 0, 2, 1.0),
+        (5.0, 2, 2, 1.0),
+        (0.2, 1, 3, 1.0),
+        (2.0, 1, 3, 1.0),
+        (2.0, 1, 3, 0.5),
+        (5.0, 0, 2, 0.5),
+        (5.0, 0, 3, 0.5),
+    ],
+)
+def test_the_gain_checks_model_of_the_guarded_loop_agrees_with_simulation(
+    lam_T: float, delay: int, extra: int, L: float
+) -> None:
+    """check-gains' guarded-loop model (controller.gains.guarded_pvfc_matrix) predicts what a
+    real delay longer than the predictor assumes does, with and without the velocity
+    observer; the sampled loop agrees (both outcomes are among the cases)."""
+    from controller.gains import guarded_poles
+
+    g = 1.0 - math.exp(-lam_T)
+    stable = max(abs(guarded_poles(g, delay, delay + extra, L))) < 1.0
+    r = simulate("rotation", lam_T, delay, true_delay=delay + extra, steps=4000, velocity_gain=L)
+    err = r["err"]
+    converged = bool(np.all(np.isfinite(err))) and err[-1] < 1e-6
+    assert converged == stable, (lam_T, delay, extra, L, err[-1])
 
 
 def test_inside_the_bound_both_converge_and_the_guard_is_not_slower() -> None:
@@ -315,3 +354,21 @@ def test_seeds_gamma_one_at_500hz_is_passive_with_the_rotation_guard() -> None:
     # without the guard the same loop is unstable (tests/test_scenarios.py runs it at 1 kHz)
     off = run_lockstep(_seed_gamma1(500.0, "off", 1.5), RunOptions(plots=False))
     assert off.summary["verdict"] == "unstable"
+
+
+def test_cli_run_with_the_guard_reports_it(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import json
+
+    from hil.cli.main import main
+
+    out = tmp_path / "g1"
+    rc = main(["run", "seed_gamma1", "--guard", "rotation", "--no-plots", "--no-baseline",
+               "--no-progress", "--out", str(out)])  # fmt: skip
+    s = json.loads((out / "summary.json").read_text())
+    assert rc in (0, 1)  # 5 s are too short to reach the circle from (1, 1): not converged yet
+    assert s["verdict"] != "unstable", s.get("unstable_reason")
+    assert s["guard"]["mode"] == "rotation"
+    assert set(s["guard"]["robots"]) == {"r1", "r2"}
+    with pytest.raises(SystemExit) as ei:  # argparse: one line, exit 2
+        main(["run", "seed_gamma1", "--guard", "sideways"])
+    assert ei.value.code == 2

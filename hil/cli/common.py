@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 #: Bad input (scenario, DBC, option): one line on stderr, this status.
 EXIT_USAGE = 2
@@ -30,3 +31,27 @@ def positive_float(text: str) -> float:
     if not v > 0 or v != v or v == float("inf"):
         raise argparse.ArgumentTypeError(f"{v} must be a finite number > 0")
     return v
+
+
+#: ``--guard`` choices: the firmware's passivity guard around PVFC (``controller.guard.mode``)
+GUARD_MODES = ("off", "rotation", "tdpa")
+
+
+def add_guard_option(p: argparse.ArgumentParser) -> None:
+    """``--guard MODE``: override the scenario's ``controller.guard.mode``."""
+    p.add_argument(
+        "--guard",
+        choices=GUARD_MODES,
+        default=None,
+        help="override the scenario's passivity guard around PVFC (controller.guard.mode): "
+        "rotation = energy-consistent discretisation, tdpa = passivity observer/controller",
+    )
+
+
+def with_guard(scn: Any, mode: str | None) -> Any:
+    """``scn`` with ``controller.guard.mode`` = ``mode`` (unchanged when None)."""
+    if mode is None:
+        return scn
+    import config
+
+    return config.with_overrides(scn, {"controller.guard.mode": mode})

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from firmware_model.reports import write_json
-from hil.cli.common import EXIT_VERDICT, positive_int
+from hil.cli.common import EXIT_VERDICT, add_guard_option, positive_int, with_guard
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -43,6 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="skip the ideal continuous-time loop computed for comparison",
     )
+    add_guard_option(p)
     p.set_defaults(func=_cmd_run)
 
 
@@ -53,7 +54,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from hil.faults.injector import FaultInjector, parse_fault
     from hil.run.lockstep import RunOptions, run_lockstep
 
-    scn = config.load_file(args.scenario)
+    scn = with_guard(config.load_file(args.scenario), args.guard)
     if args.fault:
         extra = [parse_fault(text) for text in args.fault]
         scn = config.with_overrides(scn, {"faults": [f.model_dump() for f in scn.faults] + extra})
