@@ -88,6 +88,19 @@ class Requirements:
         Force feedback: largest allowed ``μ / μ_max``.
     max_g_frac : float
         φ̈ compensation: largest allowed ``g / g_max``.
+    max_field_rate_frac : float
+        Path: largest allowed ``ν/λ``, the field's rate along the motion on the path
+        (``β v₀ √(κ_max² + k²)``, 1/s) against PVFC's rate — the separation of time scales
+        the PVFC check assumes (it treats the field as constant).
+    guard_delay_margin_samples : int
+        Guarded PVFC (rotation): extra samples of delay, beyond the configured one its
+        predictor assumes, the guarded loop must tolerate (a realtime loop's jitter).
+    max_spin_radps : float
+        The instability monitor's spin limit (rad/s): the task's own turn rate on the
+        path's tightest curve must stay below half of it.
+    phi_tol_rad : float
+        The verdict's orientation tolerance (rad): a curvature jump whose orientation
+        transient exceeds it is reported as a warning.
     """
 
     min_gain_margin_db: float = 6.0
@@ -96,6 +109,10 @@ class Requirements:
     max_pvfc_frac: float = 0.5
     max_mu_frac: float = 0.75
     max_g_frac: float = 0.9
+    max_field_rate_frac: float = 0.25
+    guard_delay_margin_samples: int = 1
+    max_spin_radps: float = math.inf
+    phi_tol_rad: float = math.inf
 
 
 @dataclass(frozen=True, slots=True)
@@ -766,8 +783,249 @@ def check_compensation(
     )
 
 
+def guarded_pvfc_matrix(
+    g: float, delay: int, true_delay: int, velocity_gain: float = 1.0
+) -> FloatArray:
+    """Closed-loop matrix of the guarded PVFC error loop (``firmware_model.passivity``).
+
+    Per sample (unit ``T_s``): the error integrates the command ``e[k+1] = e[k] + u[k − d']``
+    (ZOH, ``d'`` = ``true_delay``); the firmware measures the interval average
+    ``ē[k] = e[k] − u[k − 1 − d']/2`` and, believing the delay is ``d`` (``delay``), takes the
+    error at ``t_k`` as ``m = ē[k] + u[k − 1 − d]/2``, blends it with its model's prediction
+    ``p = v̂[k−1] + u[k − 1 − d]`` into ``v̂[k] = p + L (m − p)`` (``L`` =
+    ``velocity_gain``; 1: the measurement alone), predicts the error when its command will
+    act, ``ê = v̂[k] + Σ_{j=1..d} u[k − j]``, and commands the exact flow's fraction
+    ``u[k] = −g ê``, ``g = 1 − e^{−λT_s}``. With ``d' = d`` the poles are ``1 − g = e^{−λT_s}``,
+    ``1 − L`` (the observer, by separation) and zeros.
+    State ``(e[k], v̂[k−1], u[k−1], …, u[k−D])``, ``D = max(d, d') + 1``.
+    """
+    if delay < 0 or true_delay < 0:
+        raise ValueError(f"delays ({delay}, {true_delay}) samples must be >= 0")
+    L = velocity_gain
+    D = max(delay, true_delay) + 1
+    n = 2 + D
+    iu = 2  # u[k − j] sits at index 1 + j
+
+    def u_at(j: int) -> np.ndarray:
+        r = np.zeros(n)
+        r[iu + j - 1] = 1.0
+        return r
+
+    e_k = np.zeros(n)
+    e_k[0] = 1.0
+    vhat_prev = np.zeros(n)
+    vhat_prev[1] = 1.0
+    meas = e_k - 0.5 * u_at(1 + true_delay) + 0.5 * u_at(1 + delay)
+    pred = vhat_prev + u_at(1 + delay)
+    vhat = pred + L * (meas - pred)
+    e_hat = vhat + sum((u_at(j) for j in range(1, delay + 1)), np.zeros(n))
+    u_row = -g * e_hat
+    e_next = e_k + (u_row if true_delay == 0 else u_at(true_delay))
+    A = np.zeros((n, n))
+    A[0] = e_next
+    A[1] = vhat
+    A[iu] = u_row
+    for j in range(iu + 1, n):
+        A[j, j - 1] = 1.0
+    return A
+
+
+def guarded_poles(g: float, delay: int, true_delay: int, velocity_gain: float = 1.0) -> FloatArray:
+    """Poles (z-plane) of :func:`guarded_pvfc_matrix`."""
+    A = guarded_pvfc_matrix(g, delay, true_delay, velocity_gain)
+    return closed_loop_poles(ct.ss(A, np.zeros((len(A), 1)), np.zeros((1, len(A))), 0.0, 1.0), 0.0)
+
+
+def check_pvfc_guarded(
+    lam: float,
+    dt: float,
+    delay: int,
+    req: Requirements | None = None,
+    velocity_gain: float = 1.0,
+) -> LoopReport:
+    """PVFC's velocity loop behind the rotation guard (its linearisation).
+
+    The guard rotates by the exact flow (fraction ``g = 1 − e^{−λT_s}`` of the error per
+    sample, any λ) from the velocity it predicts for the configured delay, so with that
+    delay the loop has the poles ``e^{−λT_s}``. The margin is in delay: the loop must stay
+    stable with ``guard_delay_margin_samples`` more samples than the predictor assumes.
+    """
+    req = req or Requirements()
+    g = 1.0 - math.exp(-lam * dt)
+    poles = guarded_poles(g, delay, delay, velocity_gain)
+    stable = is_stable(poles)
+    extra: dict[str, float] = {}
+    m = 0
+    for m in range(0, 6):
+        r = spectral_radius(guarded_poles(g, delay, delay + m, velocity_gain))
+        extra[f"spectral_radius_delay_plus_{m}"] = r
+        if r >= 1.0 - STABILITY_TOL:
+            break
+    else:
+        m = 6
+    tolerated = m - 1  # extra samples of delay the guarded loop still tolerates
+    reasons: list[str] = []
+    if not stable:
+        reasons.append(f"guarded loop pole |z| = {spectral_radius(poles):.4g} >= 1")
+    elif tolerated < req.guard_delay_margin_samples:
+        reasons.append(
+            f"the guarded loop tolerates {tolerated} extra sample(s) of delay beyond the "
+            f"configured {delay} (required {req.guard_delay_margin_samples})"
+        )
+    return LoopReport(
+        name="pvfc",
+        verdict=_verdict(stable, reasons if stable else []),
+        poles=tuple(complex(p) for p in poles),
+        spectral_radius=spectral_radius(poles),
+        gain=lam * dt,
+        gain_limit=math.inf,
+        gain_unit="λ·T_s",
+        reasons=tuple(reasons),
+        details={
+            "guard": "rotation",
+            "lambda_per_s": lam,
+            "exact_flow_fraction": g,
+            "velocity_gain": velocity_gain,
+            "delay_samples": delay,
+            "extra_delay_tolerated_samples": tolerated,
+            **extra,
+        },
+    )
+
+
+def orientation_rate_step_error(
+    K_p: float, K_v: float, dt: float, delay: int, rate_step: float, seconds: float = 5.0
+) -> float:
+    """Peak orientation error (rad) after the task's φ̇_d steps by ``rate_step`` (rad/s).
+
+    A curvature jump under the tangent task: φ̈_d is an impulse the law does not feed
+    forward (φ̈_d = 0), so the error starts with ``ė = rate_step`` and the sampled PD
+    (averaged φ̇, ``delay`` samples, ZOH) takes it back. Simulated exactly, sample by sample.
+    """
+    e, ed = 0.0, rate_step
+    prev_e = e - ed * dt  # as if the error had been growing at rate_step for a sample
+    queue = [0.0] * delay
+    peak = 0.0
+    for _ in range(max(1, round(seconds / dt))):
+        a = -K_p * e - K_v * (e - prev_e) / dt  # the PD on the error (φ̈ = −ë)
+        queue.append(a)
+        u = queue.pop(0)
+        prev_e = e
+        e += ed * dt + 0.5 * u * dt * dt
+        ed += u * dt
+        peak = max(peak, abs(e))
+    return peak
+
+
+def check_path(
+    kappa_max: float,
+    curvature_jump: float,
+    k: float,
+    v_task: float,
+    lam: float,
+    task: str,
+    K_p: float,
+    K_v: float,
+    dt: float,
+    delay: int,
+    req: Requirements | None = None,
+    rho_min: float | None = None,
+) -> LoopReport:
+    """Where the path's curvature bounds the loops.
+
+    Parameters
+    ----------
+    kappa_max : float
+        The path's largest curvature (1/m).
+    curvature_jump : float
+        Its largest jump along the path (1/m): ``1/r`` on a rounded rectangle, 0 on G² paths.
+    k : float
+        The field's convergence gain (1/m).
+    v_task : float
+        The speed the task moves at, ``β v₀`` (m/s).
+    lam : float
+        PVFC's rate λ (1/s).
+    task : str
+        The orientation task (``radial``, ``tangent`` or ``constant``).
+    K_p, K_v : float
+        Orientation PD gains.
+    dt : float
+        Sample time (s).
+    delay : int
+        Bus delay (samples).
+    req : Requirements, optional
+        ``max_field_rate_frac``, ``max_spin_radps``, ``phi_tol_rad``.
+    rho_min : float, optional
+        Radial task: the path's smallest distance from the centre (m).
+
+    Notes
+    -----
+    * The PVFC check treats the field as constant; along the motion on the path the
+      desired velocity changes at ``ν = β v₀ √(κ_max² + k²)`` (the norm of ``β v₀ ∂V/∂x``
+      there, 1/s): ν must be a small fraction of λ.
+    * The orientation task turns the object at ``β v₀ κ_max`` (tangent) or
+      ``β v₀ / ρ_min`` (radial); that must stay below half the monitor's spin limit, or a
+      healthy run is judged a diverging orientation loop.
+    * Under the tangent task a curvature jump steps φ̇_d by ``β v₀ Δκ``; the sampled PD's
+      transient (:func:`orientation_rate_step_error`) is reported, with a warning above the
+      verdict's orientation tolerance.
+    """
+    req = req or Requirements()
+    nu = v_task * math.hypot(kappa_max, k)
+    turn = 0.0
+    if task == "tangent":
+        turn = v_task * kappa_max
+    elif task == "radial" and rho_min:
+        turn = v_task / rho_min
+    reasons: list[str] = []
+    warns: list[str] = []
+    if nu > req.max_field_rate_frac * lam:
+        reasons.append(
+            f"the field changes at ν = β v₀ √(κ_max² + k²) = {nu:.3g} 1/s, {nu / lam:.0%} of "
+            f"PVFC's rate λ = {lam:.3g} 1/s (allowed {req.max_field_rate_frac:.0%}): the PVFC "
+            "check's constant-field assumption does not hold"
+        )
+    if turn > 0.5 * req.max_spin_radps:
+        reasons.append(
+            f"the {task} task turns the object at {turn:.3g} rad/s on the tightest curve, above "
+            f"half the monitor's spin limit {req.max_spin_radps:g} rad/s"
+        )
+    peak = 0.0
+    if task == "tangent" and curvature_jump > 0.0:
+        peak = orientation_rate_step_error(K_p, K_v, dt, delay, v_task * curvature_jump)
+        if peak > req.phi_tol_rad:
+            warns.append(
+                f"a curvature jump of {curvature_jump:.3g} 1/m steps φ̇_d by "
+                f"{v_task * curvature_jump:.3g} rad/s: orientation transient {peak:.3g} rad "
+                f"(> the verdict's {req.phi_tol_rad:g} rad) while the object enters a curve"
+            )
+    return LoopReport(
+        name="path",
+        verdict=_verdict(True, reasons),
+        gain=nu * dt,
+        gain_limit=lam * dt,
+        gain_unit="ν·T_s",
+        reasons=tuple(reasons),
+        warnings=tuple(warns),
+        details={
+            "kappa_max_per_m": kappa_max,
+            "curvature_jump_per_m": curvature_jump,
+            "tube_radius_m": 1.0 / kappa_max if kappa_max > 0 else math.inf,
+            "field_rate_per_s": nu,
+            "task_turn_rate_radps": turn,
+            "feedforward_lag_rad": v_task * kappa_max * (delay + 0.5) * dt,
+            "centripetal_mps2": v_task * v_task * kappa_max,
+            "orientation_jump_error_rad": peak,
+        },
+    )
+
+
 def check(
-    params: CooperativeParams, delay: int, req: Requirements | None = None
+    params: CooperativeParams,
+    delay: int,
+    req: Requirements | None = None,
+    guard: str = "off",
+    velocity_gain: float = 1.0,
 ) -> tuple[LoopReport, ...]:
     """Every loop of one robot's controller.
 
@@ -779,17 +1037,34 @@ def check(
         Bus delay (samples).
     req : Requirements, optional
         Required margins.
+    guard : str
+        The firmware's passivity guard (``controller.guard.mode``): with ``rotation`` the
+        PVFC row is the guarded loop (:func:`check_pvfc_guarded`); ``tdpa`` leaves the
+        linear loop as it is (the observer bounds energy, it does not change the small-
+        signal loop) and says so.
+    velocity_gain : float
+        The rotation guard's velocity observer gain (``controller.guard.velocity_gain``).
 
     Returns
     -------
     tuple of LoopReport
-        observer, orientation, pvfc, force, compensation (in that order).
+        observer, orientation, pvfc, force, compensation, path (in that order).
     """
     req = req or Requirements()
     dt = params.T_s
     o = params.orientation
     lam = pvfc_rate(params.gamma, params.E_bar, params.M_F, params.qF_dot0)
-    pv = check_pvfc(lam, dt, delay, req)
+    if guard == "rotation":
+        pv = check_pvfc_guarded(lam, dt, delay, req, velocity_gain)
+    else:
+        pv = check_pvfc(lam, dt, delay, req)
+        if guard == "tdpa":
+            pv.details["guard"] = "tdpa"
+            pv = _with_warning(
+                pv,
+                "tdpa guard: it bounds the energy the port generates by its own account; "
+                "the linear loop above is unchanged by it",
+            )
     pv.details["field_energy_fraction"] = (
         0.5 * params.plant_mass * params.field.speed**2 / params.E_bar
     )
@@ -810,4 +1085,42 @@ def check(
                 reasons=("absorb mode: no φ̈ feedback (the end masses join I_eff)",),
             )
         )
+    f = params.field
+    beta = math.sqrt(0.5 * params.M_F * params.qF_dot0**2 / params.E_bar)
+    rho_min = None
+    if o.mode == "radial":
+        c = f.centre or (o.cx, o.cy)
+        rho_min = _min_distance(f, c)
+    loops.append(
+        check_path(
+            f.max_curvature,
+            f.curvature_jump,
+            f.k,
+            beta * f.speed,
+            lam,
+            o.mode,
+            o.K_p,
+            o.K_v,
+            dt,
+            delay,
+            req,
+            rho_min=rho_min,
+        )
+    )
     return tuple(loops)
+
+
+def _min_distance(path: Any, c: tuple[float, float], n: int = 720) -> float | None:
+    """Smallest distance (m) from ``c`` to a closed path, over ``n`` samples (None: open)."""
+    L = path.length
+    if not math.isfinite(L):
+        return None
+    return min(
+        math.hypot(q.x - c[0], q.y - c[1]) for q in (path.point_at(L * i / n) for i in range(n))
+    )
+
+
+def _with_warning(rep: LoopReport, text: str) -> LoopReport:
+    from dataclasses import replace
+
+    return replace(rep, warnings=(*rep.warnings, text))

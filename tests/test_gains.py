@@ -367,7 +367,7 @@ def test_cli_json(capsys: pytest.CaptureFixture[str]) -> None:
     rep = json.loads(capsys.readouterr().out)
     assert rep["scenario"] == "seed_gamma1" and rep["ok"] is False
     loops = {lp["name"]: lp for lp in rep["robots"][0]["loops"]}
-    assert set(loops) == {"observer", "orientation", "pvfc", "force", "compensation"}
+    assert set(loops) == {"observer", "orientation", "pvfc", "force", "compensation", "path"}
     assert loops["pvfc"]["verdict"] == "unstable"
     assert loops["pvfc"]["gain"] == pytest.approx(1.0)
     assert loops["pvfc"]["gain_limit"] == pytest.approx(2 * (2**0.5 - 1), rel=1e-7)

@@ -8,7 +8,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from hil.cli.common import EXIT_VERDICT, positive_int
+from hil.cli.common import EXIT_VERDICT, add_guard_option, positive_int, with_guard
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,6 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("scenario", help="shipped name or YAML path")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
+    add_guard_option(p)
     p.set_defaults(func=_cmd_check)
 
     s = sub.add_parser(
@@ -53,6 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="simulation processes (default 2)",
     )
     s.add_argument("--json", action="store_true", help="print the points as JSON")
+    add_guard_option(s)
     s.set_defaults(func=_cmd_sweep)
 
 
@@ -60,7 +62,13 @@ def _cmd_check(args: argparse.Namespace) -> int:
     import config
     from hil.design.gaincheck import check_scenario
 
-    rep = check_scenario(config.load_file(args.scenario))
+    scn = with_guard(config.load_file(args.scenario), args.guard)
+    try:
+        rep = check_scenario(scn)
+    except ValueError as e:  # a scenario without the loops the check models
+        from hil.errors import HilError
+
+        raise HilError(f"check-gains {scn.name}: {e}") from None
     if args.json:
         print(json.dumps(rep.as_dict(), indent=2))
     else:
@@ -77,7 +85,7 @@ def _fmt(v: float | None, digits: int = 4, unit: str = "") -> str:
 
 
 #: short gain names for the table
-_UNIT = {"λ·T_s": "λT", "μ": "μ", "g": "g"}
+_UNIT = {"λ·T_s": "λT", "μ": "μ", "g": "g", "ν·T_s": "νT"}
 
 
 def _print_report(rep: Any) -> None:
@@ -146,6 +154,23 @@ def _print_report(rep: Any) -> None:
                     f"{abs(d['step_steady_error_radps2']):.2g} rad/s², 2 % in "
                     f"{d['step_settling_s'] * 1e3:.3g} ms"
                 )
+            if lp.name == "pvfc" and lp.details.get("guard") == "rotation":
+                d = lp.details
+                lines.append(
+                    f"rotation guard: exact flow e^(−λT_s) = "
+                    f"{1.0 - d['exact_flow_fraction']:.3g}, velocity observer 1 − L = "
+                    f"{1.0 - d['velocity_gain']:.3g} (no λT_s limit); tolerates "
+                    f"{d['extra_delay_tolerated_samples']} extra sample(s) of delay"
+                )
+            if lp.name == "path" and lp.details:
+                d = lp.details
+                lines.append(
+                    f"κ_max = {d['kappa_max_per_m']:.3g} 1/m (tube {d['tube_radius_m']:.3g} m, "
+                    f"jump {d['curvature_jump_per_m']:.3g} 1/m): field rate ν = "
+                    f"{d['field_rate_per_s']:.3g} 1/s against λ; task turn rate "
+                    f"{d['task_turn_rate_radps']:.3g} rad/s; centripetal "
+                    f"{d['centripetal_mps2']:.3g} m/s²"
+                )
             if lp.name == "orientation" and lp.details.get("damping"):
                 z = min(x["zeta"] for x in lp.details["damping"])
                 lines.append(f"least damping ζ = {z:.3g}")
@@ -163,9 +188,16 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from hil.analysis.tables import progress_bar
     from hil.design.gainsweep import plot_sweep, run_sweep
 
+    guard = args.guard if args.guard != "off" else None
+    if guard is not None and args.sweep != "pvfc":
+        from hil.errors import HilError
+
+        raise HilError(f"--guard {guard}: the passivity guard acts on PVFC; use sweep 'pvfc'")
     with progress_bar(enabled=not args.json, label=f"gain sweep {args.sweep}") as prog:
-        pts = run_sweep(args.sweep, args.points, workers=args.workers, progress=prog)
+        pts = run_sweep(args.sweep, args.points, workers=args.workers, progress=prog, guard=guard)
     path = plot_sweep(args.sweep, pts, args.out)
+    if guard is not None and not args.json:
+        _print_guard_table(pts)
     agree = sum(p.agree for p in pts)
     if args.json:
         print(
@@ -191,3 +223,48 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                 )
         c.print(f"{args.sweep}: {agree}/{len(pts)} points agree; figure {path}")
     return 0 if agree == len(pts) else EXIT_VERDICT
+
+
+def _print_guard_table(pts: list[Any]) -> None:
+    """Per point: the unguarded and the guarded verdicts and what the guard costs."""
+    from rich import box
+    from rich.console import Console
+    from rich.table import Table
+
+    c = Console()
+    c = Console(width=max(c.width, 120))
+    t = Table(
+        title=f"PVFC sweep with the {pts[0].extra.get('guard')} guard (last third of each run)",
+        box=box.SIMPLE_HEAD,
+    )
+    for col in (
+        "rate",
+        "delay",
+        "λT/limit",
+        "off",
+        "guarded",
+        "ΔE max J (off → on)",
+        "radial mm (off → on)",
+        "|ẋ−βV| mm/s (off → on)",
+        "Δτ frac (off → on)",
+    ):
+        t.add_column(col, justify="right", no_wrap=True)  # fmt: skip
+
+    def f(v: Any, scale: float = 1.0, d: int = 3) -> str:
+        return "—" if v is None or not math.isfinite(v) else f"{v * scale:.{d}g}"
+
+    for p in pts:
+        x = p.extra
+        t.add_row(
+            f"{p.spec.cell['rate_hz']:g}",
+            f"{p.spec.cell['delay']:g}",
+            f"{p.spec.position:.2f}",
+            x.get("off_simulated", "—"),
+            p.simulated,
+            f"{f(x.get('off_energy_excess_max_J'))} → {f(x.get('energy_excess_max_J'))}",
+            f"{f(x.get('off_radial_rms_mm'))} → {f(x.get('radial_rms_mm'))}",
+            f"{f(x.get('off_velocity_err_rms_mps'), 1e3)} → "
+            f"{f(x.get('velocity_err_rms_mps'), 1e3)}",
+            f"{f(x.get('off_dtau_frac'))} → {f(x.get('dtau_frac'))}",
+        )
+    c.print(t)

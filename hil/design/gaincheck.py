@@ -30,6 +30,10 @@ def requirements(scn: Scenario) -> gains.Requirements:
         max_pvfc_frac=g.max_pvfc_frac,
         max_mu_frac=g.max_mu_frac,
         max_g_frac=g.max_g_frac,
+        max_field_rate_frac=g.max_field_rate_frac,
+        guard_delay_margin_samples=g.guard_delay_margin_samples,
+        max_spin_radps=scn.metrics.unstable_spin_radps,
+        phi_tol_rad=scn.metrics.phi_rms_max_rad,
     )
 
 
@@ -77,8 +81,15 @@ def check_scenario(scn: Scenario) -> GainReport:
     """Check every loop of every robot of ``scn``."""
     req = requirements(scn)
     d = scn.timing.bus_delay_samples
+    if scn.controller.law == "tracking":
+        raise ValueError(
+            "check-gains models the PVFC loops; controller.law = 'tracking' has none of them"
+        )
+    g = scn.controller.guard
     robots = tuple(
-        gains.RobotReport(i + 1, gains.check(controller_params(scn, i + 1), d, req))
+        gains.RobotReport(
+            i + 1, gains.check(controller_params(scn, i + 1), d, req, g.mode, g.velocity_gain)
+        )
         for i in range(scn.n_robots)
     )
     return GainReport(scn.name, scn.timing.T_s, d, robots)

@@ -216,10 +216,17 @@ def _limit(scn: Scenario, loop: str) -> float:
     return lim
 
 
-def specs(sweep: str, points: int = DEFAULT_POINTS) -> list[PointSpec]:
-    """The points of ``sweep`` (one of :data:`SWEEPS`), ``points`` per cell."""
+def specs(sweep: str, points: int = DEFAULT_POINTS, guard: str | None = None) -> list[PointSpec]:
+    """The points of ``sweep`` (one of :data:`SWEEPS`), ``points`` per cell.
+
+    ``guard`` (``pvfc`` only): run every point with the firmware's passivity guard
+    (``controller.guard.mode``); the points stay where they are, relative to the
+    *unguarded* bound, so the guard is judged on the gains that diverge without it.
+    """
     if sweep not in SWEEPS:
         raise ValueError(f"sweep {sweep!r}: choose one of {', '.join(SWEEPS)}")
+    if guard is not None and sweep != "pvfc":
+        raise ValueError(f"--guard {guard}: the passivity guard acts on PVFC, sweep 'pvfc' only")
     pos = positions(points, sweep)
     out: list[PointSpec] = []
     if sweep == "pvfc":
@@ -234,14 +241,11 @@ def specs(sweep: str, points: int = DEFAULT_POINTS) -> list[PointSpec]:
                 )
                 for s in pos:
                     gamma = s * lim * rate / lam_per_gamma
+                    ov = pvfc_overrides(gamma, rate, d)
+                    if guard is not None:
+                        ov["controller.guard.mode"] = guard
                     out.append(
-                        PointSpec(
-                            sweep,
-                            "seed_circle",
-                            pvfc_overrides(gamma, rate, d),
-                            {"rate_hz": rate, "delay": d},
-                            s,
-                        )
+                        PointSpec(sweep, "seed_circle", ov, {"rate_hz": rate, "delay": d}, s)
                     )
     elif sweep == "mu":
         agv = config.load_file("agv_heavy")
@@ -315,6 +319,23 @@ def run_point(spec: PointSpec) -> SweepPoint:
     res = run_lockstep(scn, RunOptions(plots=False))
     s = res.summary
     assert lp.gain is not None and lp.gain_limit is not None
+    extra = run_metrics(scn, res.telemetry)
+    guard = spec.overrides.get("controller.guard.mode", "off")
+    if guard != "off":  # the same point without the guard: what it costs, what it saves
+        off = run_lockstep(
+            config.with_overrides(scn, {"controller.guard.mode": "off"}), RunOptions(plots=False)
+        )
+        extra |= {f"off_{k}": v for k, v in run_metrics(scn, off.telemetry).items()}
+        extra["off_simulated"] = str(off.summary["verdict"])
+        extra["guard"] = guard
+        unguarded = gains.check_pvfc(
+            lp.details["lambda_per_s"], scn.timing.T_s, scn.timing.bus_delay_samples
+        )
+        assert unguarded.gain_limit is not None
+        extra["unguarded_limit"] = unguarded.gain_limit
+        extra["off_predicted"] = (
+            "unstable" if unguarded.verdict is gains.Verdict.UNSTABLE else "stable"
+        )
     return SweepPoint(
         spec=spec,
         gain=lp.gain,
@@ -325,7 +346,50 @@ def run_point(spec: PointSpec) -> SweepPoint:
         reason=s.get("unstable_reason"),
         unstable_at_s=s.get("unstable_at_s"),
         wall_s=time.perf_counter() - t0,
+        extra=extra,
     )
+
+
+def run_metrics(scn: Scenario, tel: Any) -> dict[str, Any]:
+    """What a sweep point's run did, measured from its telemetry (the last third of it).
+
+    ``energy_excess_max_J``: the largest ``E_aug − E_aug(0) − W_ext`` over the run (> 0: the
+    loop generated energy); ``radial_rms_mm`` and ``velocity_err_rms_mps`` (``|ẋ − βV|``, β
+    from the controllers' own energies): tracking accuracy; ``dtau_frac``: the monitor's
+    tick-to-tick torque criterion (RMS Δτ over the largest allowed step).
+    """
+    from firmware_model.params import path_field
+
+    t = tel.col("t_s")
+    if t.size < 3:
+        return {}
+    e = tel.col("E_aug_J")
+    w = tel.col("W_ext_J")
+    last = t >= t[-1] - (t[-1] - t[0]) / 3.0
+    er = tel.col("radial_err_m")[last]
+    n = tel.n_robots
+    k = np.sum([tel.robot_col(i + 1, "k_J") for i in range(n)], axis=0)[last]
+    beta = np.sqrt(np.maximum(k, 0.0) / (n * scn.controller.pvfc.E_bar_J))
+    f = path_field(scn)
+    xs, ys = tel.col("x_o_m")[last], tel.col("y_o_m")[last]
+    V = np.array([f.value(float(a), float(b)) for a, b in zip(xs, ys, strict=True)])
+    dvx = tel.col("vx_o_mps")[last] - beta * V[:, 0]
+    dvy = tel.col("vy_o_mps")[last] - beta * V[:, 1]
+    T = scn.timing.T_s
+    steps = [min(2.0 * r.motor.torque_limit_Nm, r.motor.torque_rate_limit_Nm_per_s * T)
+             for r in scn.robots]  # fmt: skip
+    dt2 = [
+        np.diff(tel.robot_col(i + 1, c)[last]) / steps[i]
+        for i in range(n)
+        for c in ("tau_r_Nm", "tau_l_Nm")
+    ]
+    ok = np.isfinite(e)
+    return {
+        "energy_excess_max_J": float(np.max((e - e[0] - w)[ok])) if ok.any() else math.nan,
+        "radial_rms_mm": float(np.sqrt(np.mean(er * er)) * 1e3),
+        "velocity_err_rms_mps": float(np.sqrt(np.mean(dvx * dvx + dvy * dvy))),
+        "dtau_frac": float(np.sqrt(np.mean(np.square(dt2)))),
+    }
 
 
 def run_sweep(
@@ -334,9 +398,10 @@ def run_sweep(
     *,
     workers: int = 2,
     progress: Callable[[int, int], None] | None = None,
+    guard: str | None = None,
 ) -> list[SweepPoint]:
     """Run every point of ``sweep`` (``workers`` ≤ 2 processes; 1 runs in-process)."""
-    todo = specs(sweep, points)
+    todo = specs(sweep, points, guard)
     out: list[SweepPoint] = []
     results: Iterable[SweepPoint]
     if workers <= 1:
@@ -387,7 +452,12 @@ def plot_sweep(sweep: str, pts: list[SweepPoint], out_dir: Path) -> Path:
                 d + 0.35,
                 colors="k",
                 lw=1.4,
-                label="check-gains: largest stable λ·T_s" if d == 0 else "_nolegend_",
+                label=(
+                    "check-gains: largest stable λ·T_s"
+                    + (" without the guard" if pts and pts[0].extra.get("guard") else "")
+                )
+                if d == 0
+                else "_nolegend_",
             )
         markers = {250.0: "s", 500.0: "o", 1000.0: "^"}
         for p in pts:
@@ -398,7 +468,12 @@ def plot_sweep(sweep: str, pts: list[SweepPoint], out_dir: Path) -> Path:
         ax.set_xlabel("bus delay (samples)")
         ax.set_ylabel("λ·T_s = 2γβĒ·T_s")
         ax.set_xticks(range(4))
-        ax.set_title(f"PVFC loop: {agree}/{len(pts)} points agree")
+        guard = pts[0].extra.get("guard") if pts else None
+        if guard:
+            bounded = sum(not p.simulated_unstable for p in pts)
+            ax.set_title(f"PVFC with the {guard} guard: {bounded}/{len(pts)} points not unstable")
+        else:
+            ax.set_title(f"PVFC loop: {agree}/{len(pts)} points agree")
     elif sweep == "mu":
         for d in range(4):
             lim = gains.largest_stable_gain(gains.force_loop(1.0, d), 10.0, k_min=1e-6)
