@@ -50,7 +50,9 @@ def load_file(path: str | Path) -> Scenario:
 
     A file may start from another one with ``extends: other.yaml`` (a path
     relative to the file, or a shipped name); its keys are merged over the
-    base (mappings deep-merged, lists replaced).
+    base (mappings deep-merged, lists replaced; a mapping whose ``type`` or
+    ``kind`` differs from the base's replaces it: ``field: {type: ellipse, …}``
+    over a circle does not inherit ``radius_m``).
     """
     p = scenario_path(path)
     data = _read_mapping(p, seen=())
@@ -146,14 +148,25 @@ def _tuples_to_lists(x: Any) -> Any:
     return x
 
 
+#: Keys that tag a union's member (a field's ``type``, a fault's ``kind``): a mapping that
+#: changes its tag replaces the base's mapping instead of merging into it.
+_TAGS = ("type", "kind")
+
+
 def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     out = dict(copy.deepcopy(base))
     for k, v in over.items():
-        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
-            out[k] = _merge(out[k], v)
+        b = out.get(k)
+        if isinstance(v, Mapping) and isinstance(b, Mapping) and not _retagged(b, v):
+            out[k] = _merge(b, v)
         else:
             out[k] = copy.deepcopy(v)
     return out
+
+
+def _retagged(base: Mapping[str, Any], over: Mapping[str, Any]) -> bool:
+    """True when ``over`` names another member of a tagged union than ``base``."""
+    return any(t in over and t in base and over[t] != base[t] for t in _TAGS)
 
 
 # ------------------------------------------------------------ messages

@@ -4,7 +4,9 @@
 # 1 kHz: on the delayed-loop stability bound (and past it once the velocity
 # estimate's half-sample lag counts). This scenario exists to show that:
 # `pvfc-hil run seed_gamma1` ends with the verdict "unstable" (not a crash),
-# and `pvfc-hil check-gains seed_gamma1` flags the PVFC loop.
+# and `pvfc-hil check-gains seed_gamma1` flags the PVFC loop (CI expects it to).
+# With the firmware's passivity guard (`--guard rotation`, controller.guard) the
+# same gains are passive and converge; check-gains then checks the guarded loop.
 extends: seed_circle.yaml
 name: seed_gamma1
 description: >

@@ -111,3 +111,32 @@ def test_three_robots_converge_by_the_same_criteria() -> None:
     s = r.summary
     assert s["verdict"] == "converged", s
     assert s["radial_rms_before_m"] <= 0.002 and s["radial_rms_after_m"] <= 0.002
+
+
+def test_warehouse_loop_converges_with_radial_error_as_distance_to_the_path() -> None:
+    """Issue 16: a 4 m × 2 m rounded rectangle, the rod along the path, the seeds' push along
+    the motion on a straight; the usual criteria, radial error = distance to the path."""
+    import numpy as np
+
+    from firmware_model.params import path_field
+
+    scn = config.load_file("warehouse_loop")
+    r = run_lockstep(scn, RunOptions(plots=False))
+    s = r.summary
+    assert s["verdict"] == "converged", s
+    assert s["radial_rms_before_m"] <= 0.002 and s["radial_rms_after_m"] <= 0.002
+    tel = r.telemetry
+    path = path_field(scn)
+    # the telemetry's radial error is the signed distance to the rounded rectangle
+    x, y, e = tel.col("x_o_m"), tel.col("y_o_m"), tel.col("radial_err_m")
+    for j in range(0, tel.rows, 997):
+        assert e[j] == pytest.approx(path.radial_error(float(x[j]), float(y[j])), abs=1e-12)
+    assert e[0] == pytest.approx(0.25)  # the start, 0.25 m outside the bottom straight
+    t = tel.col("t_s")
+    push = (t >= 15.0) & (t < 20.0)
+    assert np.all(np.abs(y[push] + 1.0) < 1e-3) and np.all(np.abs(x[push]) < 1.5)  # a straight
+    assert s["W_ext_J"] > 1.0  # the push along the motion does work on the object ...
+    assert np.mean(tel.col("speed_mps")[t >= 30.0]) > s["speed_mean_mps"] * 1.01  # ... kept
+    # the rod rounds the corners: the object's angle follows the path's tangent
+    phi = tel.col("phi_rad")
+    assert np.ptp(np.unwrap(phi)) > 1.4  # a quarter turn (and more) by the end
