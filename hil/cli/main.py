@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "hil.cli.busload",
     "hil.cli.daemons",
     "hil.cli.campaign",
+    "hil.cli.compare",
 )
 
 

@@ -1,0 +1,109 @@
+"""``pvfc-hil compare`` (issue 16): PVFC against time-indexed tracking, same firmware.
+
+The seeds' claim — PVFC does not fight a push along the motion and resumes
+without catching up with a clock — is tested as properties of the measured
+runs, on a short scenario (on the circle from the start, a 2 s push).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from hil.cli import main
+from hil.design.compare import Case, push_overrides, run_case
+
+SHORT = """
+extends: seed_circle
+name: compare_short
+duration_s: 9.0
+object:
+  initial_pose: {x_m: 1.0, y_m: 0.0, phi_rad: 0.0}
+robot_defaults:
+  initial: {heading_rad: 1.5707963267949}
+disturbances:
+  - {start_s: 3.0, end_s: 5.0, force_N: [10.0, 0.0]}
+"""
+
+
+@pytest.fixture(scope="module")
+def short(tmp_path_factory: pytest.TempPathFactory) -> str:
+    p = tmp_path_factory.mktemp("compare") / "compare_short.yaml"
+    p.write_text(SHORT)
+    return str(p)
+
+
+@pytest.fixture(scope="module")
+def runs(short: str) -> dict[tuple[str, str], dict[str, float]]:
+    out = {}
+    for law in ("pvfc", "tracking"):
+        for push in ("along", "against"):
+            r = run_case(Case(short, law, push))
+            assert r.verdict != "unstable", (law, push, r.reason)
+            out[law, push] = r.metrics
+    return out
+
+
+def test_pushes_point_along_and_against_the_reference(short: str) -> None:
+    import config
+
+    scn = config.load_file(short)
+    a = push_overrides(scn, "along")["disturbances"][0]["force_N"]
+    b = push_overrides(scn, "against")["disturbances"][0]["force_N"]
+    assert a == pytest.approx([-x for x in b])
+    assert (a[0] ** 2 + a[1] ** 2) ** 0.5 == pytest.approx(10.0)
+    # at t = 4 s the reference is at 0.4 rad on the unit circle, moving CCW
+    assert a[1] > 0.0 and a[0] < 0.0
+    assert push_overrides(scn, "seeds") == {}
+
+
+def test_pvfc_gives_way_to_a_push_along_the_motion(runs: dict) -> None:
+    pv, tr = runs["pvfc", "along"], runs["tracking", "along"]
+    assert pv["speed_push_mps"] > tr["speed_push_mps"] + 0.01
+
+
+def test_tracking_catches_up_with_its_clock_and_pvfc_does_not(runs: dict) -> None:
+    # after a push along the motion tracking falls back to its schedule: it slows down
+    assert runs["tracking", "along"]["speed_after_min_rel"] < -0.05
+    assert runs["pvfc", "along"]["speed_after_min_rel"] > -0.01  # PVFC keeps its new speed
+    # after a push against the motion it hurries to catch up; PVFC goes on at its new speed
+    assert runs["tracking", "against"]["speed_after_max_rel"] > 0.05
+    assert runs["pvfc", "against"]["speed_after_max_rel"] < 0.01
+    assert runs["tracking", "along"]["along_track_lag_m"] < 0.0  # ahead of the clock
+    assert runs["tracking", "against"]["along_track_lag_m"] > 0.0  # behind it
+    assert runs["pvfc", "along"]["along_track_lag_m"] is None  # PVFC has no clock
+
+
+def test_metrics_are_measured_from_the_plant(runs: dict) -> None:
+    for m in runs.values():
+        assert m["energy_injected_J"] >= 0.0
+        assert m["energy_injected_J"] >= m["wheel_work_net_J"]
+        assert m["peak_torque_Nm"] > 0.0
+        assert m["contour_max_push_mm"] >= m["contour_rms_push_mm"] > 0.0
+
+
+def test_cli_writes_table_figure_and_json(short: str, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    rc = main(["compare", short, "--pushes", "along", "--workers", "1", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "PVFC vs time-indexed tracking" in out and "time at the torque limit" in out
+    doc = json.loads((tmp_path / "compare.json").read_text())
+    assert [(r["law"], r["push"]) for r in doc["runs"]] == [
+        ("pvfc", "along"),
+        ("tracking", "along"),
+    ]
+    assert (tmp_path / "compare.png").stat().st_size > 20_000
+
+
+def test_cli_bad_pushes_is_one_line_exit_2(capsys) -> None:  # type: ignore[no-untyped-def]
+    assert main(["compare", "seed_circle", "--pushes", "sideways"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "sideways" in err[0] and "seeds, against, along" in err[0]
+
+
+def test_cli_scenario_without_a_push_is_one_line_exit_2(capsys) -> None:  # type: ignore[no-untyped-def]
+    assert main(["compare", "seed_gamma1", "--workers", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no disturbances" in err[0]
