@@ -50,7 +50,9 @@ def load_file(path: str | Path) -> Scenario:
 
     A file may start from another one with ``extends: other.yaml`` (a path
     relative to the file, or a shipped name); its keys are merged over the
-    base (mappings deep-merged, lists replaced).
+    base (mappings deep-merged, lists replaced; a mapping whose ``type`` or
+    ``kind`` differs from the base's replaces it: ``field: {type: ellipse, …}``
+    over a circle does not inherit ``radius_m``).
     """
     p = scenario_path(path)
     data = _read_mapping(p, seen=())
@@ -146,14 +148,25 @@ def _tuples_to_lists(x: Any) -> Any:
     return x
 
 
+#: Keys that tag a union's member (a field's ``type``, a fault's ``kind``): a mapping that
+#: changes its tag replaces the base's mapping instead of merging into it.
+_TAGS = ("type", "kind")
+
+
 def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     out = dict(copy.deepcopy(base))
     for k, v in over.items():
-        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
-            out[k] = _merge(out[k], v)
+        b = out.get(k)
+        if isinstance(v, Mapping) and isinstance(b, Mapping) and not _retagged(b, v):
+            out[k] = _merge(b, v)
         else:
             out[k] = copy.deepcopy(v)
     return out
+
+
+def _retagged(base: Mapping[str, Any], over: Mapping[str, Any]) -> bool:
+    """True when ``over`` names another member of a tagged union than ``base``."""
+    return any(t in over and t in base and over[t] != base[t] for t in _TAGS)
 
 
 # ------------------------------------------------------------ messages
@@ -180,7 +193,9 @@ def _describe(err: Mapping[str, Any]) -> str:
     if kind == "union_tag_invalid":
         ctx = err.get("ctx") or {}
         tags = ctx.get("expected_tags", "")
-        return f"{path}.kind = {ctx.get('tag')!r}: unknown fault kind (allowed: {tags})"
+        key = str(ctx.get("discriminator", "'kind'")).strip("'")
+        what = {"kind": "fault kind", "type": "field type"}.get(key, key)
+        return f"{path}.{key} = {ctx.get('tag')!r}: unknown {what} (allowed: {tags})"
     if kind == "extra_forbidden":
         allowed = _allowed_keys(loc[:-1])
         hint = f" (allowed: {', '.join(allowed)})" if allowed else ""
@@ -238,14 +253,16 @@ def _field_info(loc: tuple[int | str, ...]) -> tuple[Any, list[Any]] | None:
 
 
 def _union_member(ann: Any, tag: str) -> Any:
-    """The member of a union of models whose ``kind`` literal is ``tag``, else None."""
+    """The member of a union of models whose ``kind`` (faults) or ``type`` (fields) literal is
+    ``tag``, else None."""
     if typing.get_origin(ann) not in (typing.Union, types.UnionType):
         return None
     for member in typing.get_args(ann):
         if isinstance(member, type) and issubclass(member, BaseModel):
-            fi = member.model_fields.get("kind")
-            if fi is not None and tag in typing.get_args(fi.annotation):
-                return member
+            for key in ("kind", "type"):
+                fi = member.model_fields.get(key)
+                if fi is not None and tag in typing.get_args(fi.annotation):
+                    return member
     return None
 
 

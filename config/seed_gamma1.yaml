@@ -4,7 +4,9 @@
 # 1 kHz: on the delayed-loop stability bound (and past it once the velocity
 # estimate's half-sample lag counts). This scenario exists to show that:
 # `pvfc-hil run seed_gamma1` ends with the verdict "unstable" (not a crash),
-# and `pvfc-hil check-gains seed_gamma1` flags the PVFC loop.
+# and `pvfc-hil check-gains seed_gamma1` flags the PVFC loop (CI expects it to).
+# With the firmware's passivity guard (`--guard rotation`, controller.guard) the
+# same gains are passive and converge; check-gains then checks the guarded loop.
 #
 # Safety goals: seed_circle's (same robots, lane and task). The sampled PVFC loop is
 # unstable here, not the fault paths: check-safety passes at 1 kHz, check-gains fails.

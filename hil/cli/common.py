@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 # a daemon died (3), or lost its CAN interface mid-run (4): defined with the launcher
 from hil.daemons.launch import EXIT_BUS_DOWN as EXIT_BUS_DOWN
@@ -63,3 +64,27 @@ BUS_HELP = (
     "NAME=CHANNEL: the python-can channel of the scenario's bus NAME (repeat for each of "
     "its buses:; a one-bus scenario takes --channel too)"
 )
+
+
+#: ``--guard`` choices: the firmware's passivity guard around PVFC (``controller.guard.mode``)
+GUARD_MODES = ("off", "rotation", "tdpa")
+
+
+def add_guard_option(p: argparse.ArgumentParser) -> None:
+    """``--guard MODE``: override the scenario's ``controller.guard.mode``."""
+    p.add_argument(
+        "--guard",
+        choices=GUARD_MODES,
+        default=None,
+        help="override the scenario's passivity guard around PVFC (controller.guard.mode): "
+        "rotation = energy-consistent discretisation, tdpa = passivity observer/controller",
+    )
+
+
+def with_guard(scn: Any, mode: str | None) -> Any:
+    """``scn`` with ``controller.guard.mode`` = ``mode`` (unchanged when None)."""
+    if mode is None:
+        return scn
+    import config
+
+    return config.with_overrides(scn, {"controller.guard.mode": mode})

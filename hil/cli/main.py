@@ -29,6 +29,7 @@ COMMAND_MODULES = (
     "hil.cli.daemons",
     "hil.cli.campaign",
     "hil.cli.robustness",
+    "hil.cli.compare",
 )
 
 

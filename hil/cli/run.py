@@ -7,7 +7,15 @@ import json
 from pathlib import Path
 
 from firmware_model.reports import write_json
-from hil.cli.common import BUS_HELP, EXIT_VERDICT, bus_channel, bus_channels_arg, positive_int
+from hil.cli.common import (
+    BUS_HELP,
+    EXIT_VERDICT,
+    add_guard_option,
+    bus_channel,
+    bus_channels_arg,
+    positive_int,
+    with_guard,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -53,6 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="skip the ideal continuous-time loop computed for comparison",
     )
+    add_guard_option(p)
     p.set_defaults(func=_cmd_run)
 
 
@@ -63,7 +72,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from hil.faults.injector import FaultInjector, parse_fault
     from hil.run.lockstep import RunOptions, run_channels, run_lockstep
 
-    scn = config.load_file(args.scenario)
+    scn = with_guard(config.load_file(args.scenario), args.guard)
     if args.fault:
         extra = [parse_fault(text) for text in args.fault]
         scn = config.with_overrides(scn, {"faults": [f.model_dump() for f in scn.faults] + extra})
@@ -96,7 +105,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         ]
         res.summary["frames_sent"] += inj.frames_sent
         write_json(Path(res.files["summary"]), res.summary)
-    if not args.no_baseline and res.summary["verdict"] != "unstable":
+    if (
+        not args.no_baseline
+        and res.summary["verdict"] != "unstable"
+        and scn.controller.law == "pvfc"  # the ideal loop is PVFC's, not the tracking law's
+    ):
         from hil.analysis.baseline import compare
 
         # the ideal continuous-time loop, for "how close does the HIL get"

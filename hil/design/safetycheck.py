@@ -75,6 +75,7 @@ from config import Scenario
 from dbc import HEARTBEAT_MISSES, Codec, MessageKind, NodeState, SupervisorCommand
 from firmware_model.faults import FaultFlag
 from firmware_model.node import ControllerNode
+from firmware_model.params import path_field
 from firmware_model.transition import Events, transition
 from hil.analysis.safety import GOALS, configuration_misses, goal_limit, require_goals
 from hil.design.busload import DEFAULT_BITRATE, bus_loads
@@ -397,8 +398,11 @@ def _task_motion(scn: Scenario) -> tuple[float, float]:
     pv = scn.controller.pvfc
     k = 0.5 * pv.flywheel_inertia * pv.flywheel_speed0**2
     v_o = math.sqrt(k / pv.E_bar_J) * scn.field.speed
-    spin = v_o / scn.field.radius_m if scn.controller.orientation.task == "radial" else 0.0
-    return v_o, spin
+    # the object turns with the path where the task follows it (radial, tangent): at most
+    # at v_o times the path's largest curvature (the circle: v_o / R); a constant task: 0
+    if scn.controller.orientation.task == "constant":
+        return v_o, 0.0
+    return v_o, v_o * path_field(scn).max_curvature
 
 
 def task_speeds(scn: Scenario, robot: int) -> tuple[float, float]:

@@ -25,6 +25,7 @@ import config
 from config import Scenario
 from dbc import NodeState, SupervisorCommand
 from dbc import load_file as load_dbc
+from firmware_model.params import path_field
 from hil.analysis.safety import Measures, judge, require_goals
 from hil.faults.injector import FaultInjector
 from hil.run.lockstep import RunOptions, run_lockstep
@@ -225,7 +226,7 @@ class Probe:
     t_f: float
     T_s: float
     limits: list[float]
-    #: (x, y) -> distance of the object's centre from its path (m); see :func:`circle_distance`
+    #: (x, y) -> distance of the object's centre from its path (m); see :func:`path_distance`
     path_distance: Callable[[float, float], float]
     delay: int = 1
     nonfinite: int = 0
@@ -396,11 +397,10 @@ def _sticky_max(current: float, value: float) -> float:
     return max(current, value)
 
 
-def circle_distance(scn: Scenario) -> Callable[[float, float], float]:
-    """Distance of a point from the scenario's path (its circle), as a function of (x, y) (m)."""
-    f = scn.field
-    cx, cy, r = f.centre_m[0], f.centre_m[1], f.radius_m
-    return lambda x, y: abs(math.hypot(x - cx, y - cy) - r)
+def path_distance(scn: Scenario) -> Callable[[float, float], float]:
+    """Distance of a point from the scenario's path (any field), as a function of (x, y) (m)."""
+    path = path_field(scn)
+    return lambda x, y: abs(path.radial_error(x, y))
 
 
 def run_case(scn_data: dict[str, Any], case: Case, t_f: float, duration_s: float) -> dict[str, Any]:
@@ -424,7 +424,7 @@ def run_case(scn_data: dict[str, Any], case: Case, t_f: float, duration_s: float
         t_f,
         T,
         [r.motor.torque_limit_Nm for r in scn.robots],
-        circle_distance(scn),
+        path_distance(scn),
         delay=scn.timing.bus_delay_samples,
     )
     armed = [False]
