@@ -228,7 +228,7 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
         "plant": dict(plant.counters.rejected)
     }
     # measured at each node's decoders (frames of another robot that reached one): must be 0
-    guards = guard_summary(nodes)
+    guards = guard_summary([nd for _, nd in ours])
     if guards is not None:
         summary["guard"] = guards
     # (a node that is not the firmware's has no such counter: not measured, None)
