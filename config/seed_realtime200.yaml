@@ -24,6 +24,10 @@
 # motor driver keeps its last command for 100 ms, still well inside the
 # supervisor's 300 ms heartbeat timeout; a plant silent for longer still stops
 # the robots (PLANT_TIMEOUT, odometry timeout, motor watchdog).
+# The team supervisor still stops the team when a robot's status is silent for 60 ms
+# (three 20 ms periods, from the DBC): `launch` runs the python-can-remote bridge at the
+# loops' SCHED_FIFO priority, so the loops cannot starve the process that carries their
+# frames (at SCHED_OTHER it delayed status frames sent on time past that budget).
 #
 # Safety goals: seed_circle's (same robots, lane, speed: the hazard does not change with
 # the control rate). The 100 ms hold budgets above break them: `pvfc-hil check-safety

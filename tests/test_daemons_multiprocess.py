@@ -273,8 +273,8 @@ def test_launch_forwards_sigterm_and_reports_a_dead_daemon(tmp_path: Path) -> No
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )
-    _wait_file(tmp_path / "a" / "plant.log", launch)
-    time.sleep(2.0)
+    _wait_file(tmp_path / "a" / "plant.ready", launch)  # every daemon up, handlers in place
+    time.sleep(1.0)
     assert launch.poll() is None
     launch.send_signal(signal.SIGTERM)
     _, err = launch.communicate(timeout=30)
@@ -288,8 +288,8 @@ def test_launch_forwards_sigterm_and_reports_a_dead_daemon(tmp_path: Path) -> No
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )
-    _wait_file(tmp_path / "b" / "plant.log", launch)
-    time.sleep(2.0)
+    _wait_file(tmp_path / "b" / "plant.ready", launch)  # every daemon up, handlers in place
+    time.sleep(1.0)
     pid = int((tmp_path / "b" / "r2.ready").read_text())  # the controller's process id
     os.kill(pid, signal.SIGKILL)
     _, err = launch.communicate(timeout=30)

@@ -220,9 +220,11 @@ def _setup(args: argparse.Namespace) -> Any:
 
 
 def _rt(args: argparse.Namespace) -> dict[str, Any]:
+    from hil.daemons.launch import DEFAULT_RT_PRIORITY
+
     prio = args.rt_priority
     if prio is None:
-        prio = 10 if args.mode == "realtime" else 0
+        prio = DEFAULT_RT_PRIORITY if args.mode == "realtime" else 0
     return {"rt_priority": prio or None, "cpus": args.cpu, "spin_s": max(args.spin_us, 0.0) * 1e-6}
 
 
@@ -428,6 +430,8 @@ def _cmd_launch(args: argparse.Namespace) -> int:
         return EXIT_DAEMON_DIED
     summary, tel = merge_run(scn, out)
     summary["launch_wall_time_s"] = info["wall_time_s"]
+    if "remote_realtime" in info:
+        summary["remote_server_policy"] = info["remote_realtime"]
     write_json(out / "summary.json", summary)
     if args.plots:
         from hil.analysis.plots import plot_run

@@ -42,6 +42,46 @@ EXIT_BUS_DOWN = 4
 FAIL_GRACE_S = 2.0
 
 
+#: SCHED_FIFO priority of a realtime daemon that is not given ``--rt-priority``
+#: (hil/cli/daemons.py's default: above every SCHED_OTHER process of a desktop).
+DEFAULT_RT_PRIORITY = 10
+
+
+def rt_priority_of(extra: Sequence[str]) -> int:
+    """The ``--rt-priority`` the daemons get from ``extra``, else the realtime default."""
+    args = list(extra)
+    if "--rt-priority" in args:
+        return int(args[args.index("--rt-priority") + 1])
+    return DEFAULT_RT_PRIORITY
+
+
+def bridge_priority(server: Daemon, priority: int) -> str:
+    """Run the python-can-remote server at the daemons' SCHED_FIFO ``priority``.
+
+    The bridge carries every frame between the realtime loops. Left at SCHED_OTHER it is
+    the one process on the path that the loops (SCHED_FIFO) can starve: on two cores
+    with three FIFO processes, status frames sent on time reached the plant's
+    supervisor more than its 60 ms silence budget late (seen in CI) while no loop
+    stalled. Returns what was applied or why not (a refusal is not an error: an
+    unprivileged user runs everything at SCHED_OTHER).
+    """
+    if not priority:
+        return "default policy (--rt-priority 0)"
+    if server.proc is None:
+        return "not started"
+    pid = server.proc.pid
+    try:  # every thread it has now (Linux sets the policy per thread); later ones inherit
+        tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        tids = [pid]
+    try:
+        for tid in tids:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as e:
+        return f"SCHED_FIFO priority {priority} refused ({e})"
+    return f"SCHED_FIFO priority {priority}"
+
+
 @dataclass
 class Daemon:
     """One supervised subprocess."""
@@ -159,7 +199,17 @@ class Launch:
             for i in range(1, n_robots + 1)
         ]
         self.plant = Daemon(
-            "plant", [*base, "plant", *common, *plant_bus_args, *plant_extra], out_dir / "plant.log"
+            "plant",
+            [
+                *base,
+                "plant",
+                *common,
+                "--ready-file",
+                str(out_dir / "plant.ready"),
+                *plant_bus_args,
+                *plant_extra,
+            ],
+            out_dir / "plant.log",
         )
         self.failed: list[str] = []
         #: exit status of each daemon that exited non-zero
@@ -186,6 +236,7 @@ class Launch:
                 c.start(env)
             self._await_ready(poll_s)
             if not self.failed and not self._stop.is_set():
+                (self.out_dir / "plant.ready").unlink(missing_ok=True)
                 self.plant.start(env)
                 self._supervise(poll_s)
         finally:
@@ -222,6 +273,9 @@ class Launch:
     def _supervise(self, poll_s: float) -> None:
         while True:
             if self._stop.is_set():
+                # a plant still importing has no handler yet: the signal would kill it
+                # before it records anything (exit −15). Give it until it is ready.
+                self._await_plant_ready(poll_s)
                 self._stop_all(self.signalled or signal.SIGTERM)
                 self._collect()
                 return
@@ -246,6 +300,12 @@ class Launch:
                             c.signal(signal.SIGTERM)
                 self._collect()
                 return
+            time.sleep(poll_s)
+
+    def _await_plant_ready(self, poll_s: float) -> None:
+        deadline = time.monotonic() + self.ready_timeout_s
+        ready = self.out_dir / "plant.ready"
+        while not ready.exists() and self.plant.poll() is None and time.monotonic() < deadline:
             time.sleep(poll_s)
 
     def _stop_all(self, sig: int) -> None:
@@ -339,6 +399,10 @@ def run_launch(
                 log = "remote-server.log" if not several else f"remote-server-{name}.log"
                 servers.append(start_remote_server(port, out_dir / log))
                 urls.append(remote_url(port))
+            if mode == "realtime":
+                info["remote_realtime"] = [
+                    bridge_priority(srv, rt_priority_of(extra)) for srv in servers
+                ]
             if several:
                 bus_args, channels = ["--interface", "remote"], urls
                 info["remote"] = dict(zip(names, urls, strict=True))
