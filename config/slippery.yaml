@@ -47,6 +47,16 @@ controller:
     # 0.4 m/s in one 2 ms period: still far below a counter that jumps.
     odometry_gate_mps2: 200.0
 
+field:
+  # A softer pull toward the contour than seed_circle's k = 20 1/m, because λ is now
+  # small: PVFC's check treats the field as constant, which needs the field's own rate
+  # along the motion, ν = β v₀ √(κ² + k²), well below λ (check-gains' `path` row, 25 %).
+  # With k = 20, ν = 2.0 1/s is 67 % of λ = 3 1/s (the object lags its field and the
+  # approach has not settled by the push); k = 5 gives ν = 0.51 1/s (17 %), as
+  # seed_realistic. The contour then pulls in at β v₀ k = 0.5 1/s: from (1, 1), 0.41 m
+  # off, it is within 2 mm after ≈ 11 s, before the push at 15 s.
+  k_per_m: 5.0
+
 metrics:
   # The monitor's passivity check evaluates each robot's augmented energy at the TRUE
   # object velocity; a robot that dead-reckons on spinning wheels is passive only with
