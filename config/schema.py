@@ -363,6 +363,23 @@ class SafetyCfg(_Model):
     stuck_frames: Annotated[int, Field(ge=2, le=10000)] = 8
 
 
+class TractionCfg(_Model):
+    """Traction-aware wheel-torque limits of the firmware (issue 10 §5, ``controller.traction``).
+
+    * ``friction_coefficient``: the floor's μ as the firmware believes it (a configured floor
+      class, like a drive's "wet floor" setting; never read from the plant's ``floor``).
+      ``null`` (default): no traction limit, only the motor's.
+    * ``margin``: η, the share of μ̂ N̂ r a wheel may apply beyond its friction (the rest is
+      headroom for μ̂ and N̂ being wrong and for the friction circle's lateral share).
+    * ``gravity_mps2``: g for the wheels' normal loads (the firmware's model, with
+      ``model_error``'s masses and the body's castor).
+    """
+
+    friction_coefficient: Annotated[float, _f(0.0, 5.0, gt=True)] | None = None
+    margin: Annotated[float, _f(0.0, 1.0, gt=True)] = 0.8
+    gravity_mps2: Annotated[float, _f(0.0, 100.0, gt=True)] = 9.81
+
+
 class GuardCfg(_Model):
     """The firmware's passivity guard around the PVFC port (issue 16).
 
@@ -426,6 +443,7 @@ class ControllerCfg(_Model):
     model_error: ModelError = ModelError()
     safety: SafetyCfg = SafetyCfg()
     localization: LocalizationCfg = LocalizationCfg()
+    traction: TractionCfg = TractionCfg()
     guard: GuardCfg = GuardCfg()
     tracking: TrackingCfg = TrackingCfg()
 

@@ -317,6 +317,7 @@ class ControllerDaemon(DaemonBase):
             "foreign_decoded": c.foreign_decoded,
             "rejected": dict(c.rejected),
             "saturated_ticks": c.saturated_ticks,
+            "traction_limited_ticks": c.traction_limited_ticks,
             # node time of each fault's first raise; realtime node time + t0 is the monotonic
             # clock, on which the loop's stalls are reported too
             "first_fault_t": dict(node.first_fault_t),

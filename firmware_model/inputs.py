@@ -86,6 +86,7 @@ class NodeCounters:
     rejected: Counter[str] = field(default_factory=Counter)
     ticks: int = 0
     saturated_ticks: int = 0
+    traction_limited_ticks: int = 0  # the law asked for more than the floor is believed to take
     gate_reacquisitions: int = 0  # the odometry gate started afresh after a timeout
 
 

@@ -14,6 +14,7 @@ and calls the cooperative law of ``controller/`` once per tick in RUN.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import can
@@ -27,7 +28,7 @@ from firmware_model.errors import NodeInitializationError
 from firmware_model.faults import FaultFlag, FaultLatch
 from firmware_model.inputs import Inputs, NodeCounters
 from firmware_model.outputs import Outputs
-from firmware_model.params import build_controller, firmware_params
+from firmware_model.params import build_controller, firmware_params, traction_limit
 from firmware_model.transition import Events, transition
 
 K = MessageKind
@@ -66,6 +67,8 @@ class ControllerNode:
                 f"R{robot}_Odometry.JointCounts ({1 << jbits})"
             )
         self.controller: RobotController = build_controller(scenario, robot)
+        #: the floor's believed traction per wheel (None: only the motor's limits)
+        self.traction = traction_limit(scenario, robot, self.controller.params.robot)
         self.latch = FaultLatch()
         delay = scenario.timing.bus_delay_samples
         self.inputs = Inputs(
@@ -211,7 +214,8 @@ class ControllerNode:
         if self.state is NodeState.RUN and snap is not None:
             res = self.controller.step(snap)
             self.last = res
-            lim = outputs.limit(res.tau_right, res.tau_left)
+            tau_r, tau_l, traction_limited = self._traction(res)
+            lim = outputs.limit(tau_r, tau_l)
             if lim.nonfinite:
                 self.latch.raise_(FaultFlag.NONFINITE, t)
                 self._transition(True, t)
@@ -219,8 +223,12 @@ class ControllerNode:
                 return 0.0, 0.0, MotorMode.OFF
             if lim.saturated:
                 self.counters.saturated_ticks += 1
+            if traction_limited:
+                self.counters.traction_limited_ticks += 1
             # the law learns what was applied: its flywheel and integral account for it
-            self.controller.applied(lim.right, lim.left, lim.saturated or lim.rate_limited)
+            self.controller.applied(
+                lim.right, lim.left, lim.saturated or lim.rate_limited or traction_limited
+            )
             return lim.right, lim.left, MotorMode.TORQUE
         if self.state is NodeState.SAFE_STOP and snap is not None and self.inputs.odometry_fresh:
             # damping needs a fresh wheel speed; with stale odometry, torque off
@@ -233,6 +241,19 @@ class ControllerNode:
             self.controller.estimate(snap)  # keep odometry current while not driving
         outputs.limiter.reset()
         return 0.0, 0.0, MotorMode.OFF
+
+    def _traction(self, res: StepResult) -> tuple[float, float, bool]:
+        """The law's wheel torques within the floor's believed traction (N·m), and whether
+        either had to be clamped: ``τ_fric(Ω̂) ± η μ̂ N̂ r`` per wheel, Ω̂ from the odometry."""
+        tr, tl = res.tau_right, res.tau_left
+        lim = self.traction
+        if lim is None or not (math.isfinite(tr) and math.isfinite(tl)):
+            return tr, tl, False
+        m = self.controller.params.robot
+        w_r, w_l = m.wheel_speeds(res.est.v, res.est.omega)
+        tr, cr = lim.clamp(tr, m.friction_torque(w_r))
+        tl, cl = lim.clamp(tl, m.friction_torque(w_l))
+        return tr, tl, cr or cl
 
     def _transition(self, sensors_valid: bool, t: float) -> None:
         ev = Events(self.inputs.supervisor, self.latch.faults, sensors_valid, self.require_reset)

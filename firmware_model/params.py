@@ -23,6 +23,7 @@ from controller.fields import PathField
 from controller.localization import LocalizationParams
 from controller.paths import EllipseField, LineField, RoundedRectangleField, SplineField
 from controller.tracking import TrackingParams
+from controller.traction import TractionLimit
 
 __all__ = [
     "FirmwareParams",
@@ -34,6 +35,7 @@ __all__ = [
     "orientation_task",
     "path_field",
     "tracking_params",
+    "traction_limit",
 ]
 
 
@@ -157,6 +159,34 @@ def controller_params(scn: Scenario, robot: int) -> CooperativeParams:
         k_f=c.internal_force.k_f,
         localization=localization_params(scn, robot),
     )
+
+
+def traction_limit(scn: Scenario, robot: int, model: RobotModel) -> TractionLimit | None:
+    """Robot ``robot``'s traction-aware torque band (``controller.traction``), or None.
+
+    From the firmware's ``model`` of its robot (``model_error`` applied), its load share of
+    the object as the firmware models it, the body's castor and the floor μ it believes.
+
+    Raises
+    ------
+    ConfigError
+        When the firmware's model of the robot would tip (no normal load to compute).
+    """
+    tc = scn.controller.traction
+    if tc.friction_coefficient is None:
+        return None
+    share = scn.load_shares()[robot - 1] * scn.object.mass_kg
+    share *= scn.controller.model_error.object_mass_scale
+    castor = scn.robots[robot - 1].body.castor_x_m
+    try:
+        return TractionLimit.from_floor(
+            model, share, castor, tc.friction_coefficient, tc.margin, tc.gravity_mps2
+        )
+    except ValueError as e:
+        raise ConfigError(
+            scn.name,
+            [f"controller.traction.friction_coefficient (robot {robot}): no wheel load: {e}"],
+        ) from None
 
 
 def localization_params(scn: Scenario, robot: int) -> LocalizationParams | None:

@@ -310,7 +310,12 @@ def slippery_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, Path]:
 
 
 def test_slippery_slides_during_the_push_and_not_before(slippery_run: tuple[Any, Path]) -> None:
+    """... and the team comes through the shove: its scenario's verdict, no robot stopped,
+    the firmware's traction control having acted (issue 10 §5)."""
     res, out = slippery_run
+    assert res.summary["verdict"] == "converged", res.summary["checks"]
+    assert res.summary["checks"]["no_stop"]
+    assert all(n > 0 for n in res.summary["traction_limited_ticks"].values())
     slip = res.summary["slip"]
     before, push = slip["before"], slip["push"]
     assert before["time_share"] < 0.01 and before["max_mps"] < slip["threshold_mps"]
@@ -332,7 +337,12 @@ def test_slip_metrics_are_the_telemetry_measured(slippery_run: tuple[Any, Path])
     push = res.summary["slip"]["push"]
     assert push["time_share"] == pytest.approx(float(np.mean(team[sel] > 0.01)), abs=1e-12)
     assert push["max_mps"] == pytest.approx(float(np.max(team[sel])), rel=1e-6)
-    assert float(np.max(np.abs(tel.robot_col(1, "slip_r_mps")))) > 1.0
+    assert scn.floor is not None
+    assert float(np.max(team[sel])) > 5.0 * scn.floor.slip_speed_mps  # the shove slides them
+    assert float(np.max(np.abs(tel.robot_col(1, "slip_r_mps")))) > scn.floor.slip_speed_mps
+    # and they grip again: after the recovery window the team creeps as it cruised before
+    after = team[t >= d1 + scn.metrics.recovery_s]
+    assert float(np.max(after)) < 0.1 * scn.floor.slip_speed_mps, float(np.max(after))
     # the start transient creeps more than cruising does (both below sliding)
     start, cruise = team[t < 1.0], team[(t >= 10.0) & (t < d0)]
     assert 0.01 > float(np.max(start)) > 3 * float(np.max(cruise)), (start.max(), cruise.max())

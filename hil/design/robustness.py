@@ -9,8 +9,10 @@ reports the true contour RMS after the approach, the internal-force RMS, the RMS
 disagreement of the robots' object estimates and the verdict.
 
 Runs go to a :class:`~concurrent.futures.ProcessPoolExecutor`, as the fault campaign's.
-A class is an override builder: more classes (the plant's calibration errors, a force
-sensor bias) are one entry each.
+A class is an override builder, one entry each: the calibration errors of the robots as
+built (wheel radii, half-track, h, the joint encoder's zero), the start-pose belief (position,
+heading), the force sensor (bias, scale, misalignment, drift), the firmware's model (masses
+and inertias, friction) and the floor (μ: the wheels slip).
 """
 
 from __future__ import annotations
@@ -64,6 +66,65 @@ def _friction_model(scn: Scenario, m: float) -> Overrides:
     return {"controller.model_error.friction_compensation": 1.0 - m}
 
 
+def _per_robot(scn: Scenario, key: str, value: Callable[[float], Any]) -> Overrides:
+    """``robots.i.<key>`` = ``value(±1)`` per robot (alternating signs)."""
+    return {f"robots.{i}.{key}": value(sg) for i, sg in enumerate(_alternate(scn.n_robots))}
+
+
+def _wheel_radius(scn: Scenario, m: float) -> Overrides:
+    # one wheel m high, the other m low: a radius error dead reckoning turns into heading
+    return _per_robot(scn, "as_built.wheel_radius_scale_right", lambda sg: 1.0 + sg * m) | (
+        _per_robot(scn, "as_built.wheel_radius_scale_left", lambda sg: 1.0 - sg * m)
+    )
+
+
+def _half_track(scn: Scenario, m: float) -> Overrides:
+    return _per_robot(scn, "as_built.half_track_scale", lambda sg: 1.0 + sg * m)
+
+
+def _joint_offset(scn: Scenario, m: float) -> Overrides:
+    return _per_robot(scn, "as_built.joint_offset_error_m", lambda sg: sg * m)
+
+
+def _joint_zero(scn: Scenario, m: float) -> Overrides:
+    return _per_robot(scn, "as_built.joint_encoder_zero_rad", lambda sg: sg * m)
+
+
+def _force_bias(scn: Scenario, m: float) -> Overrides:
+    return _per_robot(scn, "force_sensor.bias_N", lambda sg: [sg * m, 0.0])
+
+
+def _force_scale(scn: Scenario, m: float) -> Overrides:
+    return _per_robot(scn, "force_sensor.scale_error", lambda sg: sg * m)
+
+
+def _force_misalignment(scn: Scenario, m: float) -> Overrides:
+    return _per_robot(scn, "force_sensor.misalignment_rad", lambda sg: sg * m)
+
+
+def _force_drift(scn: Scenario, m: float) -> Overrides:
+    return _per_robot(scn, "force_sensor.bias_rate_N_per_s", lambda sg: [sg * m, 0.0])
+
+
+#: what a floor with slip needs of a robot that has none (as ``config/slippery.yaml``): wheel
+#: spin inertia (kg·m²) and a castor ahead of the load centre (m)
+FLOOR_WHEEL_INERTIA_KGM2 = 1.0e-4
+FLOOR_CASTOR_X_M = 0.12
+
+
+def _floor(scn: Scenario, mu: float) -> Overrides:
+    """A floor of friction μ (the wheels slip); the bodies made able to stand on it."""
+    out: Overrides = {
+        "floor": {"friction_coefficient": mu, "slip_speed_mps": 0.01, "gravity_mps2": 9.81}
+    }
+    for i, r in enumerate(scn.robots):
+        if not r.body.wheel_inertia_kgm2 > 0.0:
+            out[f"robots.{i}.body.wheel_inertia_kgm2"] = FLOOR_WHEEL_INERTIA_KGM2
+        if r.body.castor_x_m <= r.body.joint_offset_m:
+            out[f"robots.{i}.body.castor_x_m"] = max(FLOOR_CASTOR_X_M, 1.2 * r.body.joint_offset_m)
+    return out
+
+
 @dataclass(frozen=True)
 class ErrorClass:
     """One class of error: how to apply it and its two magnitudes (with a label each)."""
@@ -74,22 +135,57 @@ class ErrorClass:
     labels: tuple[str, str]
 
 
-#: The error classes of the firmware side (issue 10 §2), each alone at two magnitudes.
+#: Every error class of issue 10 (§1 the floor, §2 calibration, start belief, force sensor,
+#: model), each alone at two magnitudes; signs alternate between robots.
 ERROR_CLASSES: tuple[ErrorClass, ...] = (
+    # calibration the firmware does not know (the plant's as-built robot)
+    ErrorClass("wheel_radius", _wheel_radius, (0.002, 0.01), ("±0.2 %", "±1 %")),
+    ErrorClass("half_track", _half_track, (0.01, 0.03), ("1 %", "3 %")),
+    ErrorClass("joint_offset", _joint_offset, (0.001, 0.005), ("1 mm", "5 mm")),
+    ErrorClass(
+        "joint_encoder_zero",
+        _joint_zero,
+        (math.radians(0.1), math.radians(1.0)),
+        ("0.1°", "1°"),
+    ),
+    # the firmware's belief of its start pose
     ErrorClass("start_position", _start_position, (0.01, 0.05), ("1 cm", "5 cm")),
     ErrorClass(
         "start_heading", _start_heading, (math.radians(1.0), math.radians(5.0)), ("1°", "5°")
     ),
+    # the force sensor as built
+    ErrorClass("force_bias", _force_bias, (0.1, 0.5), ("0.1 N", "0.5 N")),
+    ErrorClass("force_scale", _force_scale, (0.01, 0.05), ("1 %", "5 %")),
+    ErrorClass("force_misalignment", _force_misalignment, (0.01, 0.05), ("0.01 rad", "0.05 rad")),
+    ErrorClass("force_drift", _force_drift, (0.001, 0.005), ("1 mN/s", "5 mN/s")),
+    # the firmware's model
     ErrorClass("model_mass_inertia", _model_mass, (0.1, 0.3), ("±10 %", "±30 %")),
     ErrorClass("friction_model", _friction_model, (0.1, 0.3), ("10 % low", "30 % low")),
+    # the floor: wheels that slip (magnitude: μ, lower is worse)
+    ErrorClass("floor_friction", _floor, (0.6, 0.2), ("μ = 0.6", "μ = 0.2")),
 )
 
 
 def nominal_overrides(scn: Scenario) -> Overrides:
-    """Every error this module knows set to none: the belief is the truth, the model exact."""
-    out: Overrides = {}
+    """Every error this module knows set to none: the belief is the truth, the model exact,
+    the robots as designed, the force sensors without bias, gain or axis errors, and no floor
+    (the rolling, non-slipping plant). Device resolution and noise stay as configured."""
+    out: Overrides = {"floor": None}
     for i in range(scn.n_robots):
         out[f"robots.{i}.start_belief"] = {"dx_m": 0.0, "dy_m": 0.0, "dheading_rad": 0.0}
+        out[f"robots.{i}.as_built"] = {
+            "wheel_radius_scale_right": 1.0,
+            "wheel_radius_scale_left": 1.0,
+            "half_track_scale": 1.0,
+            "joint_offset_error_m": 0.0,
+            "joint_encoder_zero_rad": 0.0,
+        }
+        p = f"robots.{i}.force_sensor."
+        out[p + "bias_N"] = [0.0, 0.0]
+        out[p + "scale_error"] = 0.0
+        out[p + "misalignment_rad"] = 0.0
+        out[p + "bias_rate_N_per_s"] = [0.0, 0.0]
+        out[p + "bias_walk_N_per_sqrt_s"] = 0.0
     out["controller.model_error"] = {
         "robot_mass_scale": 1.0,
         "robot_inertia_scale": 1.0,

@@ -227,6 +227,11 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
     summary["rejected_frames"] = {f"r{r}": dict(nd.counters.rejected) for r, nd in ours} | {
         "plant": dict(plant.counters.rejected)
     }
+    if any(nd.traction is not None for _, nd in ours):
+        # ticks the firmware clamped a wheel to the floor's believed traction, per robot
+        summary["traction_limited_ticks"] = {
+            f"r{r}": nd.counters.traction_limited_ticks for r, nd in ours
+        }
     # measured at each node's decoders (frames of another robot that reached one): must be 0
     guards = guard_summary([nd for _, nd in ours])
     if guards is not None:
