@@ -442,11 +442,32 @@ def test_busload_counts_the_pose_frames_a_lockstep_run_sends() -> None:
 
 
 # ------------------------------------------------------------------- the shipped scenarios
+def _assert_imperfect_as_issue_10_states(scn: config.Scenario) -> None:
+    """§5: μ = 0.6, radii and half-track off by up to 1 %, h by 1 mm, the joint zero off,
+    force bias 0.1 N (with scale, axis and drift errors), 10 % model errors, 1 cm / 1°."""
+    assert scn.floor is not None and scn.floor.friction_coefficient == 0.6
+    assert scn.duration_s == 120.0
+    for r in scn.robots:
+        ab, fs, sb = r.as_built, r.force_sensor, r.start_belief
+        radii = (ab.wheel_radius_scale_right, ab.wheel_radius_scale_left, ab.half_track_scale)
+        assert max(abs(x - 1.0) for x in radii) == pytest.approx(0.01)
+        assert abs(ab.joint_offset_error_m) == pytest.approx(0.001)
+        assert ab.joint_encoder_zero_rad != 0.0
+        assert math.hypot(*fs.bias_N) == pytest.approx(0.1, rel=0.02)  # 0.1 N, any direction
+        assert fs.scale_error and fs.misalignment_rad and any(fs.bias_rate_N_per_s)
+        assert math.hypot(sb.dx_m, sb.dy_m) == pytest.approx(0.01)
+        assert abs(sb.dheading_rad) == pytest.approx(math.radians(1.0), rel=1e-4)
+    me = scn.controller.model_error
+    assert me.robot_mass_scale == me.object_mass_scale == pytest.approx(1.1)
+
+
 @pytest.mark.slow
 def test_seed_realistic_meets_issue_10s_criteria() -> None:
     """120 s: contour ≤ 10 mm per 20 s window, no growth, φ ≤ 0.02 rad, estimates ≤ 10 mm
     apart, no stop — each a check of the run's own summary, measured from its telemetry."""
     scn = config.load_file("seed_realistic")
+    _assert_imperfect_as_issue_10_states(scn)
+    assert all(r.pose_sensor is not None for r in scn.robots)
     s = run_lockstep(scn, RunOptions(plots=False)).summary
     assert s["verdict"] == "converged", s["checks"]
     for key in ("contour_windows", "contour_growth", "disagreement", "no_stop", "phi_rms"):
@@ -460,6 +481,8 @@ def test_seed_realistic_meets_issue_10s_criteria() -> None:
 @pytest.mark.slow
 def test_seed_dead_reckoning_is_never_unstable_and_reports_its_drift() -> None:
     scn = config.load_file("seed_dead_reckoning")
+    _assert_imperfect_as_issue_10_states(scn)
+    assert all(r.pose_sensor is None for r in scn.robots)
     s = run_lockstep(scn, RunOptions(plots=False)).summary
     assert s["verdict"] != "unstable", s.get("unstable_reason")
     assert s.get("safety_stop") is None
