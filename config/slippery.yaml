@@ -65,12 +65,6 @@ controller:
     # the drive torque, so a slipping wheel re-grips.
     friction_coefficient: 0.2
     margin: 0.8
-  safety:
-    # A wheel spinning up on a slippery floor is not a frozen or jumping encoder: the
-    # gate's 15 m/s² (seed_circle) trips at the start transient, where a wheel that
-    # loses grip accelerates its rim at (τ − μN r) r / J_w ≈ 100 m/s². 200 m/s² is
-    # 0.4 m/s in one 2 ms period: still far below a counter that jumps.
-    odometry_gate_mps2: 200.0
 
 field:
   # A softer pull toward the contour than seed_circle's k = 20 1/m, because λ is now
@@ -79,7 +73,7 @@ field:
   # With k = 20, ν = 2.0 1/s is 67 % of λ = 3 1/s (the object lags its field and the
   # approach has not settled by the push); k = 5 gives ν = 0.51 1/s (17 %), as
   # seed_realistic. The contour then pulls in at β v₀ k = 0.5 1/s: from (1, 1), 0.41 m
-  # off, it is within 2 mm after ≈ 11 s, before the push at 15 s.
+  # off, the firmware's estimate is within 2 mm of it after ≈ 11 s, before the push.
   k_per_m: 5.0
 
 metrics:
@@ -89,15 +83,13 @@ metrics:
   # heading 0.015 rad off (16 mm of true contour error at 1 m, measured before the push),
   # and the shove slides the chassis sideways and turns it by 0.09 rad that no wheel
   # counted (63 mm after it). Each firmware keeps its own estimate within 2-5 mm (RMS) of
-  # the contour (they disagree by 19 mm); the truth is
-  # judged against these bounds of dead reckoning on this floor, and it must come through:
-  # never unstable, no robot stopped. PVFC's rate λ = 3 1/s (the traction-fitted γ) leaves
+  # the contour (they disagree by 19 mm); the truth is judged against these bounds of dead
+  # reckoning on this floor, and the team must come through: never unstable, no robot
+  # stopped. PVFC's rate λ = 3 1/s (the traction-fitted γ) leaves
   # the uncompensated friction a 2.5 % speed lag, judged at 4 %.
   radial_rms_max_m: 0.08
   speed_tol: 0.04
   require_no_stop: true
-  # The monitor's passivity check evaluates each robot's augmented energy at the TRUE
-  # object velocity; a robot that dead-reckons on spinning wheels is passive only with
-  # respect to what it believes, so the check (5 % in seed_circle) trips at the start
-  # transient's wheel spin. It stays on against real divergence, at 10× the start energy.
-  unstable_energy_frac: 10.0
+  # The instability monitor and the odometry gate are seed_circle's (passivity at 5 % of
+  # the start energy, 15 m/s² of unexplained rim acceleration): with traction control no
+  # wheel spins up, so neither needs the allowances it had before (10× and 200 m/s²).

@@ -363,7 +363,9 @@ def test_pose_fixes_pull_the_belief_to_the_truth() -> None:
             # the 1° (0.0175 rad) start error is gone: what is left is the fixes' noise
             assert float(np.sqrt(np.mean(h * h))) < 0.008
         else:
-            assert np.min(h) > 0.015  # dead reckoning keeps the 1° belief error
+            # dead reckoning keeps the 1° belief error (0.0175 rad); the robot as built (its
+            # half-track 1 % off) turns it by 0.014 rad × the start turn: never below 0.01
+            assert np.min(h) > 0.01
     f = with_ps.nodes[0].controller.pose_filter
     assert f is not None and f.fused > 100
 
