@@ -60,6 +60,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="also write every row to FILE as JSON",
     )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="where report.html goes (default out/NAME/campaign)",
+    )
     p.set_defaults(func=_cmd)
 
 
@@ -89,7 +96,51 @@ def _cmd(args: argparse.Namespace) -> int:
     print_table(scn.name, rows, config_misses)
     if args.json is not None:
         write_json(args.json, rows)
+    write_report(args.out or Path("out") / scn.name / "campaign", scn.name, rows, config_misses)
     return EXIT_VERDICT if failures(rows, config_misses) else 0
+
+
+#: the report's campaign columns: (header, row key)
+REPORT_COLUMNS = (
+    ("case", "case"),
+    ("detected by", "detected_by"),
+    ("uncontrolled s", "uncontrolled_s"),
+    ("all drives safe s", "time_to_safe_stop_s"),
+    ("excursion m", "max_excursion_m"),
+    ("ΔE_kin J", "energy_gain_J"),
+    ("max |τ| N·m", "max_abs_torque_Nm"),
+    ("wheel work J", "wheel_work_after_fault_J"),
+    ("E after stop J", "energy_injected_after_stop_J"),
+    ("frames recorded", "frames_recorded"),
+    ("frames sent", "frames_sent"),
+    ("verdict", "verdict"),
+)
+
+
+def write_report(
+    out: Path, name: str, rows: list[dict[str, Any]], config_misses: list[str]
+) -> Path:
+    """``report.html`` of the campaign: passed/failed, why, and every run's row."""
+    from hil.analysis.report import ReportTable
+    from hil.analysis.report import write_report as write
+
+    bad = failures(rows, config_misses)
+    table = ReportTable.from_dicts(
+        f"fault campaign: {name}",
+        rows,
+        REPORT_COLUMNS,
+        note="; ".join(bad) if bad else "every run within the safety goals",
+        html_id="campaign",
+    )
+    return write(
+        out,
+        title=f"{name}: fault campaign",
+        verdict="failed" if bad else "passed",
+        tables=[table],
+        figures=[],
+        robots=[],
+        command="campaign",
+    )
 
 
 def failures(rows: list[dict[str, Any]], config_misses: list[str] | None = None) -> list[str]:

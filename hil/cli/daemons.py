@@ -433,6 +433,9 @@ def _cmd_launch(args: argparse.Namespace) -> int:
         from hil.analysis.plots import plot_run
 
         plot_run(scn, tel, out)
+    from hil.analysis.report import write_run_report
+
+    write_run_report(out, summary, command=f"launch --mode {args.mode}")
     if args.json:
         print(json.dumps(summary, indent=2))
     else:

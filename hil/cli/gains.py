@@ -199,6 +199,23 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     if guard is not None and not args.json:
         _print_guard_table(pts)
     agree = sum(p.agree for p in pts)
+    from hil.analysis.report import ReportTable, write_report
+
+    write_report(
+        args.out / args.sweep,
+        title=f"gain sweep {args.sweep}: check-gains against lockstep runs",
+        verdict="agree" if agree == len(pts) else f"disagree ({len(pts) - agree} of {len(pts)})",
+        tables=[
+            ReportTable.from_dicts(
+                f"gain check vs simulation ({agree}/{len(pts)} agree)",
+                [p.as_dict() for p in pts],
+                html_id="gain-check",
+            )
+        ],
+        figures=[path],
+        robots=[],
+        command=f"gain-sweep {args.sweep}",
+    )
     if args.json:
         print(
             json.dumps(

@@ -39,6 +39,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write rows as JSON")
     p.add_argument("--fail-on-unstable", action="store_true", help="exit 1 if a run is unstable")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="where report.html goes (default out/NAME/robustness)",
+    )
     p.set_defaults(func=_cmd)
 
 
@@ -66,6 +73,17 @@ def _cmd(args: argparse.Namespace) -> int:
     if args.json is not None:
         write_json(args.json, rows)
     unstable = [r for r in rows if r["verdict"] == "unstable"]
+    from hil.analysis.report import ReportTable, write_report
+
+    write_report(
+        args.out or Path("out") / scn.name / "robustness",
+        title=f"{scn.name}: robustness",
+        verdict=f"unstable ({len(unstable)} of {len(rows)})" if unstable else "passed",
+        tables=[ReportTable.from_dicts(f"robustness: {scn.name}", rows, html_id="robustness")],
+        figures=[],
+        robots=[],
+        command="robustness",
+    )
     return EXIT_VERDICT if args.fail_on_unstable and unstable else 0
 
 

@@ -115,6 +115,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         # the ideal continuous-time loop, for "how close does the HIL get"
         res.summary["ideal_continuous"] = compare(scn, res.summary)
         write_json(Path(res.files["summary"]), res.summary)
+    from hil.analysis.report import write_run_report
+
+    res.files["report"] = str(write_run_report(out, res.summary, res.files, command="run"))
     if args.json:
         print(json.dumps(res.summary, indent=2))
     else:

@@ -1,0 +1,222 @@
+"""``report.html``: one self-contained page per command, rendered by headless Chromium.
+
+The browser test needs Debian's ``chromium`` and ``chromium-driver`` (``.ci/run`` installs
+them) and the ``selenium`` package (the ``test`` extra). Without them it is skipped with
+the reason on a developer's machine and fails in CI (``CI=true``): a report nobody opened
+must not pass silently.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import re
+import shutil
+from html.parser import HTMLParser
+from pathlib import Path
+from typing import Any
+
+import pytest
+from test_cli import SHORT, cli
+
+from hil.analysis.report import ReportTable, render_report, write_report, write_run_report
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMEDRIVER = Path("/usr/bin/chromedriver")
+
+#: a 1×1 PNG (red pixel), for pages built without a run
+PIXEL = base64.b64decode(
+    "iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAADUlEQVR42mP8z8DwHwAFBQIAX8jx0gAAAABJRU5ErkJggg=="
+)
+
+
+class _Tags(HTMLParser):
+    """Every start tag with its attributes, and the text of the page."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.tags: list[tuple[str, dict[str, str | None]]] = []
+        self.text: list[str] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        self.tags.append((tag, dict(attrs)))
+
+    def handle_data(self, data: str) -> None:
+        self.text.append(data)
+
+
+def parse(page: str) -> _Tags:
+    p = _Tags()
+    p.feed(page)
+    return p
+
+
+def test_page_is_self_contained_and_escapes_every_text(tmp_path: Path) -> None:
+    (tmp_path / "b.png").write_bytes(PIXEL)
+    (tmp_path / "a.png").write_bytes(PIXEL)
+    evil = "<script>alert(1)</script>"
+    summary = {
+        "scenario": evil,
+        "verdict": "not_converged",
+        "checks": {"radial_rms_before": False, "speed": True},
+        "radial_rms_before_m": 0.0123,
+        "r1_est_object_err_rms_m": 0.001,
+        "r2_est_object_err_rms_m": 0.002,
+        "slip": {"run": {"time_share": 0.5}},
+        "faults_injected": [{"kind": "drop", "affected": 3}],
+    }
+    (tmp_path / "r1.json").write_text(json.dumps({"end_reason": evil, "counters": {"e2e": 2}}))
+    path = write_run_report(tmp_path, summary, {"log": f"{evil}.blf"}, command="run")
+    page = path.read_text()
+    tags = parse(page)
+    names = [t for t, _ in tags.tags]
+    # no script, no external style sheet, no frame: only data: images
+    assert "script" not in names and "link" not in names and "iframe" not in names
+    assert evil not in page and "&lt;script&gt;" in page
+    srcs = [a.get("src") or "" for t, a in tags.tags if t == "img"]
+    assert len(srcs) == 2 and all(s.startswith("data:image/png;base64,") for s in srcs)
+    assert base64.b64decode(srcs[0].split(",", 1)[1]) == PIXEL
+    assert not re.search(r"(?:src|href)=\"(?:https?:|//)", page)
+    (verdict,) = [a for t, a in tags.tags if a.get("id") == "verdict"]
+    assert verdict["data-verdict"] == "not_converged" and "bad" in (verdict["class"] or "")
+    text = "".join(tags.text)
+    # the checks, the nested metrics as dotted keys, the per-robot rows, the fault records
+    assert "radial_rms_before" in text and "✘ fail" in text and "✔ pass" in text
+    assert "slip.run.time_share" in text and "0.0123" in text
+    assert "est_object_err_rms_m" in text and "r2" in text and "0.002" in text
+    assert "faults_injected" in text and "drop" in text
+    assert "robot 1 (r1.json)" in text and "counters.e2e" in text
+
+
+def test_table_rows_must_match_the_columns() -> None:
+    with pytest.raises(ValueError, match="2 cells for 3 columns"):
+        ReportTable("t", ["a", "b", "c"], [[1, 2]])
+    t = ReportTable.from_dicts("sweep", [{"cell": {"rate_hz": 500}, "agree": True}])
+    assert t.columns == ["cell.rate_hz", "agree"] and t.rows == [[500, True]]
+    page = render_report(title="x", verdict="agree", tables=[t])
+    assert 'class="verdict good"' in page and "cell.rate_hz" in page
+
+
+# ------------------------------------------------------------------ the browser
+
+
+def _browser_or_reason() -> tuple[Any, str]:
+    """A headless Chromium driven by selenium, or ``(None, why not)``."""
+    missing = [str(p) for p in (CHROMIUM, CHROMEDRIVER) if not p.exists()]
+    if missing:
+        return None, f"{' and '.join(missing)} missing (apt-get install chromium chromium-driver)"
+    try:
+        from selenium import webdriver
+        from selenium.webdriver.chrome.service import Service
+    except ImportError:
+        return None, "selenium is not installed (pip install -e '.[test]')"
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = str(CHROMIUM)
+    for a in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-dev-shm-usage",
+        "--window-size=1400,1000",
+        "--no-first-run",
+        "--disable-extensions",
+    ):
+        opts.add_argument(a)
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    return webdriver.Chrome(options=opts, service=Service(str(CHROMEDRIVER))), ""
+
+
+@pytest.fixture
+def browser() -> Any:
+    driver, why = _browser_or_reason()
+    if driver is None:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"CI must open report.html in Chromium: {why}")
+        pytest.skip(why)
+    try:
+        yield driver
+    finally:
+        driver.quit()
+
+
+def open_report(driver: Any, path: Path, shot: Path) -> dict[str, Any]:
+    """Load ``path`` and return what the page shows; saves a full-page screenshot."""
+    driver.get(path.resolve().as_uri())
+    info = driver.execute_script(
+        """
+        const imgs = Array.from(document.images);
+        return {
+          title: document.title,
+          verdict: document.getElementById('verdict').textContent.trim(),
+          verdict_attr: document.getElementById('verdict').dataset.verdict,
+          images: imgs.length,
+          loaded: imgs.filter(i => i.complete && i.naturalWidth > 0).length,
+          widths: imgs.map(i => i.naturalWidth),
+          tables: document.querySelectorAll('table').length,
+          height: document.documentElement.scrollHeight,
+          resources: performance.getEntriesByType('resource').map(r => r.name),
+        };
+        """
+    )
+    driver.set_window_size(1400, min(int(info["height"]) + 40, 12000))
+    assert driver.save_screenshot(str(shot))
+    info["console"] = driver.get_log("browser")
+    return info  # type: ignore[no-any-return]
+
+
+def test_run_report_renders_in_chromium(tmp_path: Path, browser: Any) -> None:
+    """A short ``run`` writes report.html; Chromium renders it, every figure loads, the
+    console stays clean and the page's verdict is summary.json's."""
+    f = tmp_path / "short.yaml"
+    f.write_text(SHORT.replace("duration_s: 1.5", "duration_s: 0.6"))
+    out = tmp_path / "out"
+    p = cli("run", str(f), "--out", str(out), "--no-progress", "--no-baseline")
+    assert p.returncode in (0, 1), p.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    report = out / "report.html"
+    # listed with the run's files (the console may wrap the path)
+    assert f"report:{report}" in "".join(p.stdout.split())
+    pngs = sorted(out.glob("*.png"))
+    assert len(pngs) >= 6
+    shot = tmp_path / "report.png"
+    info = open_report(browser, report, shot)
+    assert info["verdict"] == info["verdict_attr"] == summary["verdict"]
+    assert info["images"] == len(pngs) and info["loaded"] == len(pngs), info["widths"]
+    assert min(info["widths"]) > 100
+    assert info["tables"] >= 3  # checks, metrics, per robot
+    errors = [e for e in info["console"] if e.get("level") in ("SEVERE", "ERROR")]
+    assert errors == []
+    assert info["resources"] == []  # nothing fetched: the images are data URIs
+    assert shot.stat().st_size > 10_000
+    keep = os.environ.get("PVFC_REPORT_SCREENSHOT")
+    if keep:  # the screenshot in docs/ is made this way, once
+        shutil.copyfile(shot, keep)
+
+
+def test_table_report_renders_in_chromium(tmp_path: Path, browser: Any) -> None:
+    """A table of runs (here the campaign's, with a failing row) renders with its verdict."""
+    from hil.cli.campaign import REPORT_COLUMNS
+    from hil.cli.campaign import write_report as campaign_report
+
+    row = {k: None for _, k in REPORT_COLUMNS} | {
+        "case": "drop/stream",
+        "fault_class": "drop",
+        "detected": True,
+        "time_to_safe_stop_s": 0.05,
+        "verdict": "UNSAFE: SG1 <ftti>",
+    }
+    path = campaign_report(tmp_path, "seed_circle", [row], [])
+    info = open_report(browser, path, tmp_path / "campaign.png")
+    assert info["verdict"] == "failed" and info["images"] == 0 and info["tables"] == 1
+    assert browser.find_element("id", "campaign").text.count("UNSAFE: SG1 <ftti>") == 1
+    assert [e for e in info["console"] if e.get("level") == "SEVERE"] == []
+
+
+def test_defaults_embed_every_png_and_robot_report(tmp_path: Path) -> None:
+    """``write_report`` defaults: every PNG of the directory, the daemons' r{i}.json."""
+    (tmp_path / "x.png").write_bytes(PIXEL)
+    (tmp_path / "r2.json").write_text(json.dumps({"end_reason": "completed"}))
+    (tmp_path / "rx.json").write_text("{}")  # not a robot's report
+    page = write_report(tmp_path, title="t", verdict="passed").read_text()
+    assert page.count("<img") == 1 and "robot 2 (r2.json)" in page and "rx.json" not in page
