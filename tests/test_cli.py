@@ -154,6 +154,8 @@ def test_campaign_subset_prints_the_table_and_passes(tmp_path: Path) -> None:
         "2",
         "--json",
         str(out),
+        "--out",
+        str(tmp_path / "report"),
         timeout=1200,
     )
     assert p.returncode == 0, p.stdout + p.stderr
@@ -161,6 +163,9 @@ def test_campaign_subset_prints_the_table_and_passes(tmp_path: Path) -> None:
     rows = json.loads(out.read_text())
     assert {r["fault_class"] for r in rows} == {"spoof", "nominal"}
     assert all(r["spoofed_applied"] == 0 for r in rows)
+    page = (tmp_path / "report" / "report.html").read_text()  # issue 14: the report page
+    assert 'data-verdict="passed"' in page and 'id="campaign"' in page
+    assert page.count("<tr>") == len(rows) + 1 and "spoof/smart" in page
 
 
 def test_campaign_rejects_an_unknown_class() -> None:

@@ -1,0 +1,418 @@
+"""What a live bus says about the team: the data model of ``pvfc-hil monitor``.
+
+:class:`BusView` is fed one received frame at a time (:meth:`BusView.feed`) and keeps,
+per robot, what the wire carries — the node's state and fault flags, its augmented
+energy and flywheel energy (``R{i}_Status``), its last command (``R{i}_MotorCmd``), the
+frame rates of each of its frames, the frames rejected and why, its pose fixes
+(``R{i}_Pose``) — and for the team the plant's state and torque-off mask, the supervisor's
+command, the SYNC tick and the bus load. Every frame is identified and decoded through
+the project's codec (:mod:`dbc`) and checked like a receiver would (E2E Profile 11 CRC and
+alive counter, DBC ranges), each sender's stream on its own bus.
+
+Given the scenario, the view also replays each robot's own estimate of the object's pose
+from its odometry frames: the firmware's dead reckoning (:class:`controller.Odometry` as
+:func:`firmware_model.params.build_controller` sets it up, the same counts-to-angles
+conversion as the firmware's inputs) — robot i's view, not the plant's truth. Pose fixes
+are shown but not fused, so with a pose sensor the robot's fused estimate can differ.
+
+Time is an input: every rate and the bus load are computed over the last ``window_s`` of
+the frames' own timestamps, so a recorded log replayed at any speed gives the same
+numbers as the live bus.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import Counter, deque
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+
+from config import Scenario
+from dbc import (
+    Codec,
+    DecodeError,
+    MessageKind,
+    MotorMode,
+    NodeState,
+    PlantState,
+    SupervisorCommand,
+)
+from dbc.codec import Receiver
+from firmware_model.faults import FaultFlag
+
+__all__ = ["BusView", "ObjectEstimator", "RobotView", "frame_bits"]
+
+K = MessageKind
+TWO_PI = 2.0 * math.pi
+
+#: what the receivers count a rejected frame as (E2E statuses and the codec's checks)
+REJECT_REASONS = (
+    "WRONG_CRC",
+    "WRONG_LENGTH",
+    "REPEATED",
+    "WRONG_SEQUENCE",
+    "range",
+)
+
+
+def _name(enum_type: type[enum.IntEnum], value: Any) -> str:
+    """The value table's name of ``value`` (the number itself when the table lacks it)."""
+    try:
+        return enum_type(int(value)).name
+    except ValueError:
+        return str(int(value))
+
+
+# ----------------------------------------------------------------- bits on the wire
+def _crc15(bits: Iterable[int]) -> int:
+    crc = 0
+    for b in bits:
+        nxt = b ^ ((crc >> 14) & 1)
+        crc = (crc << 1) & 0x7FFF
+        if nxt:
+            crc ^= 0x4599
+    return crc
+
+
+def frame_bits(arbitration_id: int, data: bytes, *, extended: bool = False) -> int:
+    """Bits a classic CAN data frame occupies on the bus, stuff bits and intermission included.
+
+    The frame is built bit by bit (SOF, identifier, control field, data, CRC-15), the stuff
+    bits counted exactly (one after five equal bits, SOF to CRC), then the fixed tail: CRC
+    delimiter, ACK slot and delimiter, 7 bits EOF and 3 bits intermission.
+
+    Examples
+    --------
+    >>> frame_bits(0x020, bytes(6))  # a 6-byte frame of zeros: 19 stuff bits
+    130
+    """
+    n = len(data)
+
+    def bits(v: int, width: int) -> list[int]:
+        return [(v >> (width - 1 - j)) & 1 for j in range(width)]
+
+    if extended:
+        # SOF, base id, SRR, IDE, id extension, RTR, r1, r0
+        head = [0, *bits(arbitration_id >> 18, 11), 1, 1]
+        head += [*bits(arbitration_id & 0x3FFFF, 18), 0, 0, 0]
+    else:
+        head = [0, *bits(arbitration_id, 11), 0, 0, 0]  # SOF, id, RTR, IDE, r0
+    body = head + bits(min(n, 8), 4)
+    for byte in data:
+        body += bits(byte, 8)
+    body += bits(_crc15(body), 15)
+    stuffed, run, last = 0, 0, -1
+    for b in body:
+        if b == last:
+            run += 1
+        else:
+            last, run = b, 1
+        if run == 5:
+            stuffed += 1
+            last, run = 1 - b, 1  # the stuff bit is the complement and starts a new run
+    return len(body) + stuffed + 13
+
+
+# ----------------------------------------------------------------- the object estimate
+class ObjectEstimator:
+    """Robot ``robot``'s estimate of the object's pose, replayed from its odometry frames.
+
+    The firmware's own estimator (``build_controller(scenario, robot)``: its start pose
+    and belief, its robot and object model) fed with the counts the wire carries, converted
+    as the firmware's inputs convert them (wheel counters unwrapped, the 20-bit joint
+    angle centred on zero).
+    """
+
+    def __init__(self, scenario: Scenario, robot: int, codec: Codec) -> None:
+        from firmware_model.params import build_controller, firmware_params
+
+        self.fw = firmware_params(scenario, robot)
+        self.controller = build_controller(scenario, robot)
+        self.ticks_max = 1 << codec.signal(K.ODOMETRY, "TicksRight").length
+        self._last: tuple[int, int] | None = None
+        self._acc = [0, 0]
+        self._force = (0.0, 0.0)
+        self.samples = 0
+
+    def force(self, values: dict[str, Any]) -> None:
+        """Take an accepted ``R{i}_Force`` frame (the estimate's λ)."""
+        self._force = (float(values["ForceX"]), float(values["ForceY"]))
+
+    def odometry(self, t: float, values: dict[str, Any]) -> tuple[float, float, float]:
+        """Take an accepted ``R{i}_Odometry`` frame at ``t``: the object pose (x, y, φ)."""
+        from controller import SensorSnapshot
+
+        cur = (int(values["TicksRight"]), int(values["TicksLeft"]))
+        if self._last is not None:
+            half = self.ticks_max >> 1
+            for j in (0, 1):
+                self._acc[j] += (cur[j] - self._last[j] + half) % self.ticks_max - half
+        self._last = cur
+        k = TWO_PI / self.fw.wheel_counts_per_rev
+        psi = (int(values["JointCounts"]) * TWO_PI / self.fw.joint_counts_per_rev + math.pi) % (
+            TWO_PI
+        )
+        snap = SensorSnapshot(
+            t=t,
+            odo_t=t,
+            wheel_right=self._acc[0] * k,
+            wheel_left=self._acc[1] * k,
+            joint_angle=psi - math.pi,
+            force_x=self._force[0],
+            force_y=self._force[1],
+            poses=(),
+        )
+        est = self.controller.estimate(snap)
+        self.samples += 1
+        return est.x_o, est.y_o, est.phi
+
+
+# ----------------------------------------------------------------- the view
+@dataclass
+class RobotView:
+    """What the wire says about one robot (see :class:`BusView`)."""
+
+    robot: int
+    channel: Any = None
+    state: str | None = None
+    faults: tuple[str, ...] = ()
+    aug_energy_J: float | None = None
+    flywheel_J: float | None = None
+    status_t: float | None = None
+    #: the last accepted ``R{i}_MotorCmd``: (mode name, τ right, τ left) in N·m
+    command: tuple[str, float, float] | None = None
+    command_t: float | None = None
+    #: the last accepted ``R{i}_Pose`` fix: (x m, y m, heading rad, age ms)
+    pose_fix: tuple[float, float, float, float] | None = None
+    #: robot i's estimate of the object (x m, y m, φ rad), from its odometry frames
+    object_estimate: tuple[float, float, float] | None = None
+    frames: Counter[str] = field(default_factory=Counter)
+    accepted: Counter[str] = field(default_factory=Counter)
+    rejected: Counter[str] = field(default_factory=Counter)
+    lost: int = 0  # frames the alive counters say went missing (OK_SOME_LOST)
+
+
+class BusView:
+    """The live model of a bus (or several): fed frames, asked for the team's picture.
+
+    Parameters
+    ----------
+    codec : Codec
+        The bus contract: every frame is identified, checked and decoded through it.
+    scenario : Scenario, optional
+        With it, each robot's object estimate is replayed (:class:`ObjectEstimator`) and
+        the robots shown are the scenario's; without it, a robot appears with its first
+        frame.
+    bitrate : int
+        Nominal bit rate of each bus (bit/s), for the bus load.
+    window_s : float
+        Length of the sliding window of the rates and the bus load (s, of frame time).
+    """
+
+    def __init__(
+        self,
+        codec: Codec,
+        scenario: Scenario | None = None,
+        *,
+        bitrate: int = 1_000_000,
+        window_s: float = 1.0,
+    ) -> None:
+        if not window_s > 0:
+            raise ValueError(f"window_s = {window_s} must be > 0")
+        if not bitrate > 0:
+            raise ValueError(f"bitrate = {bitrate} must be > 0")
+        self.codec = codec
+        self.bitrate = int(bitrate)
+        self.window_s = float(window_s)
+        self.robots: dict[int, RobotView] = {}
+        self._estimators: dict[int, ObjectEstimator] = {}
+        if scenario is not None:
+            for i in range(1, scenario.n_robots + 1):
+                self.robots[i] = RobotView(i)
+                self._estimators[i] = ObjectEstimator(scenario, i, codec)
+        self._rx: dict[tuple[Any, int], Receiver] = {}
+        #: per (robot or None, kind name): timestamps in the window
+        self._times: dict[tuple[int | None, str], deque[float]] = {}
+        #: per channel: (timestamp, bits) in the window
+        self._bits: dict[Any, deque[tuple[float, int]]] = {}
+        self._bits_sum: Counter[Any] = Counter()
+        self.now: float | None = None
+        self.t_first: float | None = None
+        self.frames_total = 0
+        self.frames: Counter[str] = Counter()  # global frames by kind
+        self.rejected: Counter[str] = Counter()  # global frames rejected, by reason
+        self.unknown_ids: Counter[int] = Counter()
+        self.error_frames = 0
+        self.plant_state: str | None = None
+        self.torque_off_mask: int | None = None
+        self.plant_tick: int | None = None
+        self.sync_tick: int | None = None
+        self.supervisor: tuple[str, int] | None = None  # (command, target mask)
+        self.channels: list[Any] = []
+
+    # ------------------------------------------------------------- feeding
+    def feed_all(self, msgs: Iterable[can.Message]) -> int:
+        """:meth:`feed` every frame; returns how many."""
+        n = 0
+        for m in msgs:
+            self.feed(m)
+            n += 1
+        return n
+
+    def feed(self, msg: can.Message) -> None:
+        """Take one frame as received at ``msg.timestamp`` (s)."""
+        t = float(msg.timestamp)
+        self.now = t if self.now is None else max(self.now, t)
+        if self.t_first is None:
+            self.t_first = t
+        ch = msg.channel
+        if ch not in self._bits:
+            self._bits[ch] = deque()
+            self.channels.append(ch)
+        if msg.is_error_frame:
+            self.error_frames += 1
+            return
+        if msg.is_remote_frame:
+            return
+        self.frames_total += 1
+        data = bytes(msg.data)
+        bits = frame_bits(msg.arbitration_id, data, extended=msg.is_extended_id)
+        self._bits[ch].append((t, bits))
+        self._bits_sum[ch] += bits
+        if msg.is_extended_id:
+            self.unknown_ids[msg.arbitration_id] += 1
+            return
+        try:
+            kind, robot = self.codec.identify(msg.arbitration_id)
+        except DecodeError:
+            self.unknown_ids[msg.arbitration_id] += 1
+            return
+        rv = self._robot(robot, ch) if robot is not None else None
+        (rv.frames if rv is not None else self.frames)[kind.value] += 1
+        self._times.setdefault((robot, kind.value), deque()).append(t)
+        values = self._check(kind, robot, ch, data, rv)
+        if values is not None:
+            self._take(kind, rv, t, values)
+
+    def _robot(self, robot: int, channel: Any) -> RobotView:
+        rv = self.robots.get(robot)
+        if rv is None:
+            rv = self.robots[robot] = RobotView(robot)
+            self.robots = dict(sorted(self.robots.items()))
+        rv.channel = channel
+        return rv
+
+    def _check(
+        self, kind: MessageKind, robot: int | None, ch: Any, data: bytes, rv: RobotView | None
+    ) -> dict[str, Any] | None:
+        """The frame's values when a receiver would accept it, else count why not."""
+        fid = self.codec.frame_id(kind, robot)
+        key = (ch, fid)
+        rx = self._rx.get(key)
+        if rx is None:
+            rx = self._rx[key] = self.codec.receiver(kind, robot)
+        res = rx.check(data)
+        rejected = rv.rejected if rv is not None else self.rejected
+        if not res.ok:
+            rejected[res.status.value] += 1
+            return None
+        if rv is not None:
+            rv.lost += res.lost
+        values = rx.decode(data)
+        if self.codec.range_violation(kind, values) is not None:
+            rejected["range"] += 1
+            return None
+        if rv is not None:
+            rv.accepted[kind.value] += 1
+        return values
+
+    def _take(self, kind: MessageKind, rv: RobotView | None, t: float, v: dict[str, Any]) -> None:
+        if rv is not None:
+            if kind is K.STATUS:
+                rv.state = _name(NodeState, v["State"])
+                flags = FaultFlag(int(v["FaultFlags"]))
+                rv.faults = tuple(f.name for f in FaultFlag if f and f in flags and f.name)
+                rv.aug_energy_J = float(v["AugEnergy"])
+                rv.flywheel_J = float(v["FlywheelEnergy"])
+                rv.status_t = t
+            elif kind is K.MOTOR_CMD:
+                name = _name(MotorMode, v["Mode"])
+                rv.command = (name, float(v["TorqueRight"]), float(v["TorqueLeft"]))
+                rv.command_t = t
+            elif kind is K.ODOMETRY:
+                est = self._estimators.get(rv.robot)
+                if est is not None:
+                    rv.object_estimate = est.odometry(t, v)
+            elif kind is K.FORCE:
+                est = self._estimators.get(rv.robot)
+                if est is not None:
+                    est.force(v)
+            elif kind is K.POSE:
+                rv.pose_fix = (
+                    float(v["X"]),
+                    float(v["Y"]),
+                    float(v["Heading"]),
+                    float(v["AgeMs"]),
+                )
+            return
+        if kind is K.PLANT_STATUS:
+            self.plant_state = _name(PlantState, v["State"])
+            self.torque_off_mask = int(v["TorqueOffMask"])
+            self.plant_tick = int(v["Tick"])
+        elif kind is K.SYNC:
+            self.sync_tick = int(v["Tick"])
+        elif kind is K.SUPERVISOR:
+            self.supervisor = (_name(SupervisorCommand, v["Command"]), int(v["TargetMask"]))
+
+    # ------------------------------------------------------------- asking
+    def _trim(self, q: deque[Any], key: Any = None) -> None:
+        if self.now is None:
+            return
+        lo = self.now - self.window_s
+        while q and (q[0] if key is None else q[0][0]) <= lo:
+            item = q.popleft()
+            if key is not None:
+                self._bits_sum[key] -= item[1]
+
+    def rate_hz(self, robot: int | None, kind: MessageKind | str) -> float:
+        """Frames per second of one frame (robot i's ``kind``, or a global one) in the
+        window, received, accepted or not: the inverse of their mean interval, or, when the
+        stream is overdue by more than that, the intervals over the time from the oldest to
+        now (a stream that stopped decays to 0)."""
+        q = self._times.get((robot, MessageKind(kind).value))
+        if not q:
+            return 0.0
+        self._trim(q)
+        if len(q) < 2 or self.now is None or q[-1] <= q[0]:
+            return 0.0
+        span = q[-1] - q[0]
+        # the mean interval while the stream keeps coming (exact for a periodic stream from
+        # its second frame on); a stream overdue by more than one interval decays towards 0
+        if self.now - q[-1] <= span / (len(q) - 1):
+            return (len(q) - 1) / span
+        return (len(q) - 1) / (self.now - q[0])
+
+    def bus_load(self, channel: Any = ...) -> float:
+        """Fraction of the bit time the frames of the window occupied (0..1) on ``channel``
+        (default: the busiest bus); in the first window, of the time since the first frame."""
+        if not self._bits or self.now is None or self.t_first is None:
+            return 0.0
+        span = min(self.window_s, self.now - self.t_first)
+        if span <= 0:
+            return 0.0
+        loads = []
+        for ch, q in self._bits.items():
+            self._trim(q, key=ch)
+            if channel is ... or ch == channel:
+                loads.append(self._bits_sum[ch] / (span * self.bitrate))
+        return max(loads, default=0.0)
+
+    def torque_off(self, robot: int) -> bool | None:
+        """Whether the plant reports robot ``robot``'s drive torque-off (None: unknown)."""
+        if self.torque_off_mask is None:
+            return None
+        return bool(self.torque_off_mask >> (robot - 1) & 1)
