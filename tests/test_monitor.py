@@ -303,3 +303,68 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path: Path) -> None:
     )
     assert_one_line_error(cli("monitor", "--speed", "-1", "--log", "x"), "--speed -1")
     assert_one_line_error(cli("monitor", "-i", "nosuchbus"), "nosuchbus")
+
+
+def _shows_what_is_sent(argv: list[str], sender: can.BusABC) -> None:
+    """``pvfc-hil monitor ARGV``'s own bus opening: 20 Status frames of robot 3 sent on
+    ``sender`` appear in the model and on the screen, decoded."""
+    from hil.cli.main import build_parser
+    from hil.cli.monitor import open_source
+
+    codec = dbc.load_file()
+    src = open_source(build_parser().parse_args(["monitor", *argv]))
+    view = BusView(codec)
+    app = make_app(view, src.frames, src.label)
+    tx = codec.sender(dbc.MessageKind.STATUS, robot=3)
+    vals = {"State": 1, "FaultFlags": 0, "FlywheelEnergy": 2.5, "AugEnergy": 7.25}
+
+    async def drive() -> None:
+        async with app.run_test(size=(200, 40)) as pilot:
+            await pilot.pause(0.3)  # the client is connected before the frames go
+            for k in range(20):
+                sender.send(tx.message(vals, timestamp=0.02 * k))
+            await _until(pilot, lambda: "frames 20 " in _text(app, "#bus"))
+            from textual.widgets import DataTable
+
+            row = app.query_one("#robots", DataTable).get_row_at(0)
+            assert row[:2] == ["r3", "READY"] and row[3] == "7.25" and row[4] == "2.50"
+            await pilot.press("q")
+
+    try:
+        asyncio.run(drive())
+    finally:
+        src.close()
+    r = view.robots[3]
+    assert r.accepted["Status"] == 20 and r.rejected == Counter()
+
+
+def test_monitor_on_a_python_can_remote_bus() -> None:
+    """``-i remote -c ws://127.0.0.1:PORT/``: python-can-remote's server on 127.0.0.1."""
+    from hil.kit.servers import LocalRemoteServer
+
+    channel = f"monitor-remote-{uuid.uuid4().hex}"
+    server = LocalRemoteServer(channel)
+    sender = can.Bus(interface="virtual", channel=channel)
+    try:
+        _shows_what_is_sent(["-i", "remote", "-c", server.url], sender)
+    finally:
+        sender.shutdown()
+        server.close()
+
+
+@pytest.mark.socketcan
+def test_monitor_on_socketcan() -> None:
+    """``-i socketcan -c vcan0`` (``PVFC_VCAN`` overrides): a kernel CAN bus."""
+    import os
+
+    from socketcan_peers import socketcan_absent_reason
+
+    channel = os.environ.get("PVFC_VCAN", "vcan0")
+    reason = socketcan_absent_reason(channel)
+    if reason is not None:
+        pytest.skip(f"SocketCAN test skipped: {reason}")
+    sender = can.Bus(interface="socketcan", channel=channel)
+    try:
+        _shows_what_is_sent(["-i", "socketcan", "-c", channel], sender)
+    finally:
+        sender.shutdown()

@@ -369,14 +369,18 @@ class BusView:
             self.supervisor = (_name(SupervisorCommand, v["Command"]), int(v["TargetMask"]))
 
     # ------------------------------------------------------------- asking
-    def _trim(self, q: deque[Any], key: Any = None) -> None:
-        if self.now is None:
-            return
-        lo = self.now - self.window_s
-        while q and (q[0] if key is None else q[0][0]) <= lo:
-            item = q.popleft()
-            if key is not None:
-                self._bits_sum[key] -= item[1]
+    def _trim(self, q: deque[float]) -> None:
+        if self.now is not None:
+            lo = self.now - self.window_s
+            while q and q[0] <= lo:
+                q.popleft()
+
+    def _trim_bits(self, ch: Any) -> None:
+        q = self._bits[ch]
+        if self.now is not None:
+            lo = self.now - self.window_s
+            while q and q[0][0] <= lo:
+                self._bits_sum[ch] -= q.popleft()[1]
 
     def rate_hz(self, robot: int | None, kind: MessageKind | str) -> float:
         """Frames per second of one frame (robot i's ``kind``, or a global one) in the
@@ -405,8 +409,8 @@ class BusView:
         if span <= 0:
             return 0.0
         loads = []
-        for ch, q in self._bits.items():
-            self._trim(q, key=ch)
+        for ch in self._bits:
+            self._trim_bits(ch)
             if channel is ... or ch == channel:
                 loads.append(self._bits_sum[ch] / (span * self.bitrate))
         return max(loads, default=0.0)

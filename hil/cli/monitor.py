@@ -300,49 +300,64 @@ def make_app(
     return MonitorApp()
 
 
-def _cmd(args: argparse.Namespace) -> int:
-    import config
-    import dbc
-    from hil.analysis.busview import BusView
+class Source:
+    """Where the frames come from: ``frames(stop)``, a label, and the bus to shut down."""
+
+    def __init__(
+        self,
+        frames: Callable[[threading.Event], Iterator[can.Message]],
+        label: str,
+        bus: can.BusABC | None = None,
+        bitrate: int | None = None,
+    ) -> None:
+        self.frames, self.label, self.bus, self.bitrate = frames, label, bus, bitrate
+
+    def close(self) -> None:
+        if self.bus is not None:
+            self.bus.shutdown()
+
+
+def open_source(args: argparse.Namespace) -> Source:
+    """The log (``--log``) or the python-can bus (``-i/-c/-b``, else python-can's config)."""
     from hil.errors import HilInitializationError
 
-    scn = config.load_file(args.scenario)
-    codec = dbc.load_file(args.dbc) if args.dbc is not None else dbc.load_file()
     if args.speed < 0 or args.speed != args.speed:
         raise HilInitializationError(f"--speed {args.speed} must be >= 0 (0: as fast as possible)")
-    bitrate = args.bitrate
-    bus: can.BusABC | None = None
     if args.log is not None:
         if args.interface is not None or args.channel is not None:
             raise HilInitializationError("--log replays a file: no --interface/--channel with it")
         if not args.log.is_file():
             raise HilInitializationError(f"--log {args.log}: no such file")
-        source = f"log {args.log} at {'full speed' if args.speed == 0 else f'{args.speed:g}×'}"
+        log, speed = args.log, args.speed
+        pace = "full speed" if speed == 0 else f"{speed:g}×"
+        return Source(
+            lambda stop: log_frames(log, speed, stop), f"log {log} at {pace}", bitrate=args.bitrate
+        )
+    from firmware_model.bus import bus_config, open_configured
 
-        def frames(stop: threading.Event) -> Iterator[can.Message]:
-            return log_frames(args.log, args.speed, stop)
-
-    else:
-        from firmware_model.bus import bus_config, open_configured
-
-        cfg = bus_config(args.interface, args.channel, args.bitrate)
-        bitrate = bitrate or cfg.get("bitrate")
-        try:
-            bus = open_configured(cfg)
-        except (can.CanError, OSError, ValueError) as e:
-            raise HilInitializationError(
-                f"--interface {cfg['interface']} --channel {cfg.get('channel')}: {e}"
-            ) from None
-        source = f"{cfg['interface']} {cfg.get('channel') or ''}".strip()
-        opened = bus
-
-        def frames(stop: threading.Event) -> Iterator[can.Message]:
-            return bus_frames(opened, stop)
-
-    view = BusView(codec, scn, bitrate=int(bitrate or 1_000_000), window_s=args.window)
+    cfg = bus_config(args.interface, args.channel, args.bitrate)
     try:
-        make_app(view, frames, source).run()
+        bus = open_configured(cfg)
+    except (can.CanError, OSError, ValueError) as e:
+        raise HilInitializationError(
+            f"--interface {cfg['interface']} --channel {cfg.get('channel')}: {e}"
+        ) from None
+    label = f"{cfg['interface']} {cfg.get('channel') or ''}".strip()
+    bitrate = args.bitrate or cfg.get("bitrate")
+    return Source(lambda stop: bus_frames(bus, stop), label, bus, int(bitrate) if bitrate else None)
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    import config
+    import dbc
+    from hil.analysis.busview import BusView
+
+    scn = config.load_file(args.scenario)
+    codec = dbc.load_file(args.dbc) if args.dbc is not None else dbc.load_file()
+    src = open_source(args)
+    try:
+        view = BusView(codec, scn, bitrate=src.bitrate or 1_000_000, window_s=args.window)
+        make_app(view, src.frames, src.label).run()
     finally:
-        if bus is not None:
-            bus.shutdown()
+        src.close()
     return 0
