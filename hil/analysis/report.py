@@ -222,13 +222,16 @@ def _summary_tables(summary: Mapping[str, Any]) -> tuple[str, list[ReportTable]]
         rows = []
         for name, ok in checks.items():
             res = "pass" if ok else "fail"
+            # the metric the check judges: the summary's key that starts with its name
+            key = next((k for k in summary if str(k).startswith(f"{name}_")), None)
+            measured = "" if key is None else f"{key} = {_fmt(summary[key])} {_unit(key)}"
             rows.append(
                 f'<tr><td>{html.escape(str(name))}</td><td class="{res}">'
-                f"{'✔ pass' if ok else '✘ fail'}</td></tr>"
+                f"{'✔ pass' if ok else '✘ fail'}</td><td>{html.escape(measured.strip())}</td></tr>"
             )
         parts.append(
             '<h3>Checks</h3><table id="checks"><thead><tr><th>check</th><th>result</th>'
-            "</tr></thead><tbody>" + "".join(rows) + "</tbody></table>"
+            "<th>measured</th></tr></thead><tbody>" + "".join(rows) + "</tbody></table>"
         )
     flat = flatten({k: v for k, v in summary.items() if k != "checks"})
     metrics: list[list[Any]] = []
@@ -395,7 +398,10 @@ def write_report(
         The command line, shown under the title.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
-    figs = sorted(out_dir.glob("*.png")) if figures is None else list(figures)
+    if figures is None:  # the paths first, then by name
+        figs = sorted(out_dir.glob("*.png"), key=lambda p: (p.stem != "trajectories", p.name))
+    else:
+        figs = list(figures)
     rob = robot_reports(out_dir) if robots is None else list(robots)
     page = render_report(
         title=title,
