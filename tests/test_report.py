@@ -65,6 +65,7 @@ def test_page_is_self_contained_and_escapes_every_text(tmp_path: Path) -> None:
         "r2_est_object_err_rms_m": 0.002,
         "slip": {"run": {"time_share": 0.5}},
         "faults_injected": [{"kind": "drop", "affected": 3}],
+        "rejected_frames": {"r1": {"WRONG_CRC": 2}, "r2": {}, "plant": {"REPEATED": 1}},
     }
     (tmp_path / "r1.json").write_text(json.dumps({"end_reason": evil, "counters": {"e2e": 2}}))
     path = write_run_report(tmp_path, summary, {"log": f"{evil}.blf"}, command="run")
@@ -87,6 +88,10 @@ def test_page_is_self_contained_and_escapes_every_text(tmp_path: Path) -> None:
     assert "est_object_err_rms_m" in text and "r2" in text and "0.002" in text
     assert "faults_injected" in text and "drop" in text
     assert "robot 1 (r1.json)" in text and "counters.e2e" in text
+    # each node's rejected frames: a robot's in its row, the plant's with the metrics
+    robots = page[page.index('id="robots-summary"') :]
+    assert "WRONG_CRC 2" in robots and "none" in robots
+    assert "rejected_frames.plant" in text and "REPEATED 1" in text
 
 
 def test_table_rows_must_match_the_columns() -> None:

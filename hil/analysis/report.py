@@ -38,7 +38,7 @@ __all__ = ["REPORT_NAME", "ReportTable", "flatten", "render_report", "write_repo
 REPORT_NAME = "report.html"
 
 #: Verdicts shown in green; anything else is shown as a failure (red) or neutral.
-_GOOD = frozenset({"converged", "passed", "agree", "ok", "completed"})
+_GOOD = frozenset({"converged", "passed", "agree", "ok", "completed", "stable"})
 _BAD_PREFIXES = ("unstable", "not_converged", "failed", "UNSAFE", "disagree", "stopped")
 
 #: Unit of a summary key from its suffix (the project's naming rule: the unit in the key).
@@ -233,9 +233,18 @@ def _summary_tables(summary: Mapping[str, Any]) -> tuple[str, list[ReportTable]]
             '<h3>Checks</h3><table id="checks"><thead><tr><th>check</th><th>result</th>'
             "<th>measured</th></tr></thead><tbody>" + "".join(rows) + "</tbody></table>"
         )
-    flat = flatten({k: v for k, v in summary.items() if k != "checks"})
+    rejected = summary.get("rejected_frames")
+    flat = flatten({k: v for k, v in summary.items() if k not in ("checks", "rejected_frames")})
     metrics: list[list[Any]] = []
     per_robot: dict[int, dict[str, Any]] = {}
+    if isinstance(rejected, Mapping):  # each node's rejected frames by reason
+        for node, reasons in rejected.items():
+            m = re.fullmatch(r"r(\d+)", str(node))
+            text = ", ".join(f"{k} {n}" for k, n in sorted(dict(reasons).items())) or "none"
+            if m:
+                per_robot.setdefault(int(m.group(1)), {})["rejected frames"] = text
+            else:
+                metrics.append([f"rejected_frames.{node}", text, ""])
     for key, v in flat.items():
         m = _ROBOT_KEY.match(key)
         if m:

@@ -78,7 +78,7 @@ def _cmd(args: argparse.Namespace) -> int:
     write_report(
         args.out or Path("out") / scn.name / "robustness",
         title=f"{scn.name}: robustness",
-        verdict=f"unstable ({len(unstable)} of {len(rows)})" if unstable else "passed",
+        verdict=f"unstable ({len(unstable)} of {len(rows)} runs)" if unstable else "stable",
         tables=[ReportTable.from_dicts(f"robustness: {scn.name}", rows, html_id="robustness")],
         figures=[],
         robots=[],
