@@ -224,7 +224,8 @@ def test_app_shows_the_log_and_its_keys_work(recorded: dict[str, Any]) -> None:
             assert _text(app, "#detail").startswith("robot 1 ")
             await pilot.press("2")
             assert _text(app, "#detail").startswith("robot 2 ")
-            odo = tr["per_id"][0x102]  # R2_Odometry, the DBC's id
+            db = cantools.database.load_file(str(dbc.default_dbc_path()))
+            odo = tr["per_id"][db.get_message_by_name("R2_Odometry").frame_id]
             assert f"Odometry {odo} " in _text(app, "#detail")
             await pilot.press("right")  # wraps round to robot 1
             assert _text(app, "#detail").startswith("robot 1 ")

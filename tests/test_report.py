@@ -225,3 +225,22 @@ def test_defaults_embed_every_png_and_robot_report(tmp_path: Path) -> None:
     (tmp_path / "rx.json").write_text("{}")  # not a robot's report
     page = write_report(tmp_path, title="t", verdict="passed").read_text()
     assert page.count("<img") == 1 and "robot 2 (r2.json)" in page and "rx.json" not in page
+
+
+@pytest.mark.multiprocess
+def test_launch_writes_the_report_with_each_daemons_diagnostics(tmp_path: Path) -> None:
+    """``launch`` (plant + a controller process per robot over python-can-remote): the page
+    has summary.json's verdict and a table per robot from its daemon's r{i}.json."""
+    f = tmp_path / "short.yaml"
+    f.write_text(SHORT.replace("duration_s: 1.5", "duration_s: 0.3"))
+    out = tmp_path / "d"
+    p = cli("launch", str(f), "--remote-server", "--out", str(out), timeout=300)
+    assert p.returncode in (0, 1), p.stdout + p.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    tags = parse((out / "report.html").read_text())
+    (verdict,) = [a for _, a in tags.tags if a.get("id") == "verdict"]
+    assert verdict["data-verdict"] == summary["verdict"]
+    ids = {a.get("id") for _, a in tags.tags}
+    assert {"robot-r1", "robot-r2", "metrics", "checks"} <= ids
+    r1 = json.loads((out / "r1.json").read_text())
+    assert str(r1["end_reason"]) in "".join(tags.text)
