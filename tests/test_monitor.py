@@ -355,17 +355,41 @@ def test_monitor_on_a_python_can_remote_bus() -> None:
 
 @pytest.mark.socketcan
 def test_monitor_on_socketcan() -> None:
-    """``-i socketcan -c vcan0`` (``PVFC_VCAN`` overrides): a kernel CAN bus."""
+    """``-i socketcan -c vcan0`` (``PVFC_VCAN`` overrides): the command's own bus opening on
+    a kernel CAN bus feeds the model (the screen on a bus is the remote test's: this one
+    runs in CI's qemu guest, where every second counts)."""
     import os
+    import threading
 
     from socketcan_peers import socketcan_absent_reason
+
+    from hil.cli.main import build_parser
+    from hil.cli.monitor import open_source
 
     channel = os.environ.get("PVFC_VCAN", "vcan0")
     reason = socketcan_absent_reason(channel)
     if reason is not None:
         pytest.skip(f"SocketCAN test skipped: {reason}")
+    codec = dbc.load_file()
+    src = open_source(build_parser().parse_args(["monitor", "-i", "socketcan", "-c", channel]))
     sender = can.Bus(interface="socketcan", channel=channel)
+    view = BusView(codec)
+    stop = threading.Event()
+    tx = codec.sender(dbc.MessageKind.STATUS, robot=3)
+    vals = {"State": 1, "FaultFlags": 0, "FlywheelEnergy": 2.5, "AugEnergy": 7.25}
+    timer = threading.Timer(30.0, stop.set)  # frames that never come end the loop
+    timer.start()
     try:
-        _shows_what_is_sent(["-i", "socketcan", "-c", channel], sender)
+        for _ in range(20):
+            sender.send(tx.message(vals))
+        for msg in src.frames(stop):
+            view.feed(msg)
+            if view.frames_total == 20:
+                break
     finally:
+        timer.cancel()
         sender.shutdown()
+        src.close()
+    r = view.robots[3]
+    assert r.accepted["Status"] == 20 and r.rejected == Counter() and r.state == "READY"
+    assert r.aug_energy_J == 7.25 and src.label == f"socketcan {channel}"
