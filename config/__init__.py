@@ -13,6 +13,7 @@ from config.loader import (
     load_string,
     scenario_path,
     shipped_scenarios,
+    with_duration,
     with_overrides,
 )
 from config.schema import Scenario
@@ -27,5 +28,6 @@ __all__ = [
     "load_string",
     "scenario_path",
     "shipped_scenarios",
+    "with_duration",
     "with_overrides",
 ]

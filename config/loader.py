@@ -140,6 +140,21 @@ def with_overrides(scenario: Scenario, overrides: Mapping[str, Any]) -> Scenario
     return load_dict(_tuples_to_lists(data), source=f"{scenario.name} with overrides")
 
 
+def with_duration(scenario: Scenario, duration_s: float) -> Scenario:
+    """A copy of ``scenario`` that runs ``duration_s`` seconds.
+
+    Disturbances and faults that would start at or after the new end are left out (a short
+    smoke run of a scenario needs no YAML of its own); one that starts before the end and
+    lasts beyond it is kept and cut by the end of the run — the verdict then says which of
+    the judged windows the run reached (:func:`hil.analysis.metrics.summarize`).
+    """
+    keep_d = [d.model_dump(mode="python") for d in scenario.disturbances if d.start_s < duration_s]
+    keep_f = [f.model_dump(mode="python") for f in scenario.faults if f.start_s < duration_s]
+    return with_overrides(
+        scenario, {"duration_s": duration_s, "disturbances": keep_d, "faults": keep_f}
+    )
+
+
 def _tuples_to_lists(x: Any) -> Any:
     if isinstance(x, dict):
         return {k: _tuples_to_lists(v) for k, v in x.items()}

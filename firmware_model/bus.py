@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import copy
 import errno
 import logging
 from collections.abc import Callable
@@ -218,7 +219,9 @@ class BusPort:
                 continue
             self.frames_sent += 1
             if self.record is not None:
-                self.record(m)
+                sent = copy.copy(m)
+                sent.is_rx = False  # the log is this node's view: what it sends is Tx
+                self.record(sent)
 
     def recv(self, timeout: float) -> can.Message | None:
         """The next frame within ``timeout`` (s), or ``None``.
@@ -242,5 +245,8 @@ class BusPort:
         if msg is not None:
             self.frames_received += 1
             if self.record is not None:
+                if not msg.is_rx:  # a received frame is Rx whatever the interface said
+                    msg = copy.copy(msg)
+                    msg.is_rx = True
                 self.record(msg)
         return msg

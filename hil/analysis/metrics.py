@@ -60,6 +60,38 @@ def windows(scn: Scenario, t_end: float) -> Windows:
     return Windows((max(0.0, t_end - m.steady_window_s), t_end), None, None, None)
 
 
+def judged_windows(scn: Scenario, w: Windows, t_end: float) -> dict[str, Any]:
+    """Which of the verdict's windows a run of length ``t_end`` reached, and why not.
+
+    ``before``: the steady window the before-checks use (``s``: its span; ``short`` when the
+    run or the first disturbance left less than ``steady_window_s``). ``after``: the window
+    ``recovery_s`` after the last disturbance ends — ``judged: False`` with the reason when
+    the run ends before it (a ``--duration`` that cuts the push), so a "converged" verdict
+    never silently drops the after-checks. No disturbance: ``after`` is absent.
+    """
+    m = scn.metrics
+    span = w.before[1] - w.before[0]
+    out: dict[str, Any] = {
+        "before": {
+            "judged": True,
+            "s": list(w.before),
+            "short": bool(span < m.steady_window_s - 1e-9),
+        }
+    }
+    if w.dist_end is not None:
+        if w.after is not None:
+            out["after"] = {"judged": True, "s": list(w.after)}
+        else:
+            a0 = w.dist_end + m.recovery_s
+            out["after"] = {
+                "judged": False,
+                "why": f"the run ends at {t_end:g} s, before the after-window starts at "
+                f"{a0:g} s (the last disturbance ends at {w.dist_end:g} s, + recovery_s "
+                f"{m.recovery_s:g} s)",
+            }
+    return out
+
+
 def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
 
@@ -117,6 +149,9 @@ def summarize(
         out["E_aug_change_J"] = float(e[-1] - e[0])
         out["W_ext_J"] = float(wext[-1])
         out["E_aug_drift_rel"] = float((e[-1] - e[0]) / e[0]) if e[0] else math.nan
+        # the change is the external work (a push) plus what the loop itself leaked
+        out["E_aug_leak_J"] = float(e[-1] - e[0] - wext[-1])
+        out["E_aug_leak_rel"] = float((e[-1] - e[0] - wext[-1]) / e[0]) if e[0] else math.nan
         out["energy_balance_rel_error"] = (
             float((e[-1] - e[0] - wext[-1]) / abs(wext[-1])) if abs(wext[-1]) > 1e-9 else None
         )
@@ -152,6 +187,7 @@ def summarize(
     if m.require_no_stop:
         checks["no_stop"] = stop is None
     out["checks"] = checks
+    out["windows"] = judged_windows(scn, w, t_end)
     out["limits"] = {
         "radial_rms_max_m": m.radial_rms_max_m,
         "speed_tol": m.speed_tol,

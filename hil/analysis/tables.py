@@ -49,11 +49,47 @@ def _fmt(v: Any, unit: str = "", scale: float = 1.0, digits: int = 3) -> str:
     return f"{v}{unit}"
 
 
-def print_summary(s: dict[str, Any], files: dict[str, str] | None = None) -> None:
-    """The run's metrics against the criteria, as a table on stdout."""
-    c = Console()
+def length(v: Any, digits: int = 3) -> str:
+    """A length in metres as mm, or as µm below 1 mm (``—`` for None or NaN)."""
+    if v is None or (isinstance(v, float) and v != v):
+        return "—"
+    return _fmt(v, " µm", 1e6, digits) if abs(v) < 1e-3 else _fmt(v, " mm", 1e3, digits)
+
+
+def judged_text(s: dict[str, Any]) -> str:
+    """Which windows the verdict judged, in words (from ``summary["windows"]``)."""
+    w = s.get("windows") or {}
+    parts = []
+    b = w.get("before")
+    if b:
+        lo, hi = b["s"]
+        parts.append(
+            f"judged: steady window {lo:g}–{hi:g} s"
+            + (" (shorter than configured)" if b["short"] else "")
+        )
+    a = w.get("after")
+    if a and a["judged"]:
+        lo, hi = a["s"]
+        parts.append(f"after-push window {lo:g}–{hi:g} s")
+    elif a:
+        parts.append(f"after-push window NOT judged: {a['why']}")
+    return "; ".join(parts)
+
+
+def _after_skipped(s: dict[str, Any]) -> bool:
+    a = (s.get("windows") or {}).get("after")
+    return bool(a) and not a["judged"]
+
+
+def summary_table(s: dict[str, Any]) -> Table:
+    """The run's metrics against the criteria (a rich :class:`~rich.table.Table`)."""
     checks = s.get("checks", {})
-    t = Table(title=f"{s['scenario']}: {s['verdict'].upper()}", show_lines=False)
+    t = Table(
+        title=f"{s['scenario']}: {s['verdict'].upper()}"
+        + (" (after-push window not judged)" if _after_skipped(s) else ""),
+        caption=judged_text(s) or None,
+        show_lines=False,
+    )
     t.add_column("metric")
     t.add_column("value", justify="right")
     t.add_column("criterion")
@@ -64,17 +100,24 @@ def print_summary(s: dict[str, Any], files: dict[str, str] | None = None) -> Non
         t.add_row(name, value, crit, ok)
 
     lim = s.get("limits", {})
-    r_lim = f"≤ {_fmt(lim.get('radial_rms_max_m', 0.002), ' mm', 1e3)}"
+    r_lim = f"≤ {length(lim.get('radial_rms_max_m', 0.002))}"
     row(
         "radial RMS before disturbance",
-        _fmt(s.get("radial_rms_before_m"), " mm", 1e3),
+        length(s.get("radial_rms_before_m")),
         r_lim,
         "radial_rms_before",
     )
+    ideal = s.get("ideal_continuous") or {}
+    if ideal.get("ideal_radial_rms_before_m") is not None:
+        row(
+            "radial RMS before, ideal continuous loop",
+            length(ideal["ideal_radial_rms_before_m"]),
+            "same window, no sampling",
+        )
     if "radial_rms_after_m" in s:
         row(
             "radial RMS after recovery",
-            _fmt(s.get("radial_rms_after_m"), " mm", 1e3),
+            length(s.get("radial_rms_after_m")),
             r_lim,
             "radial_rms_after",
         )
@@ -92,13 +135,6 @@ def print_summary(s: dict[str, Any], files: dict[str, str] | None = None) -> Non
         f"≤ {_fmt(lim.get('phi_rms_max_rad', 0.01), ' rad')}",
         "phi_rms",
     )
-    ideal = s.get("ideal_continuous") or {}
-    if ideal.get("ideal_radial_rms_before_m") is not None:
-        row(
-            "  ideal continuous loop",
-            _fmt(ideal["ideal_radial_rms_before_m"], " mm", 1e3),
-            "same windows, no sampling",
-        )
     slip = s.get("slip")
     if slip:
         for win, label in (("run", "whole run"), ("before", "before push"), ("push", "push")):
@@ -111,13 +147,31 @@ def print_summary(s: dict[str, Any], files: dict[str, str] | None = None) -> Non
                     f"time sliding > {_fmt(slip.get('threshold_mps'), ' m/s')}",
                 )
     _robustness_rows(s, row)
-    row("augmented energy drift", _fmt(s.get("E_aug_drift_rel"), " %", 100.0))
-    row("ΔE vs external work", _fmt(s.get("energy_balance_rel_error"), " %", 100.0))
+    if s.get("E_aug_change_J") is not None:
+        row(
+            "augmented energy change Σk(end) − Σk(0)",
+            f"{s['E_aug_change_J']:+.4g} J",
+            f"of Σk(0) = {_fmt(s.get('E_aug_start_J'), ' J')}",
+        )
+        row("  external work (the push)", f"{s.get('W_ext_J', 0.0):+.4g} J", "∫ F_eᵀ ẋ_o dt")
+        leak = s.get("E_aug_leak_J")
+        if leak is not None:
+            row(
+                "  leak (change − external work)",
+                f"{leak:+.4g} J",
+                f"{_fmt(s.get('E_aug_leak_rel'), ' %', 100.0)} of Σk(0)",
+            )
     row("frames sent / recorded", f"{s.get('frames_sent')} / {s.get('frames_recorded')}")
     row("wall time", _fmt(s.get("wall_time_s"), " s"))
     if s.get("unstable_reason"):
         row("unstable", f"at {_fmt(s.get('unstable_at_s'), ' s')}", s["unstable_reason"])
-    c.print(t)
+    return t
+
+
+def print_summary(s: dict[str, Any], files: dict[str, str] | None = None) -> None:
+    """:func:`summary_table` on stdout, then the files written."""
+    c = Console()
+    c.print(summary_table(s))
     for name, path in (files or {}).items():
         c.print(f"  {name}: {path}")
 
@@ -130,8 +184,8 @@ def _robustness_rows(s: dict[str, Any], row: Callable[..., None]) -> None:
     if wins:
         row(
             "contour RMS per window",
-            " / ".join(f"{w * 1e3:.2f}" for w in wins) + " mm",
-            f"each ≤ {_fmt(lim.get('contour_rms_max_m'), ' mm', 1e3)}"
+            " / ".join(length(w) for w in wins),
+            f"each ≤ {length(lim.get('contour_rms_max_m'))}"
             if "contour_windows" in s.get("checks", {})
             else "",
             "contour_windows" if "contour_windows" in s.get("checks", {}) else None,
@@ -149,13 +203,12 @@ def _robustness_rows(s: dict[str, Any], row: Callable[..., None]) -> None:
     ):
         vals = [v for k, v in sorted(s.items()) if k.endswith(key) and v is not None]
         if vals:
-            row(f"{name} (RMS, per robot)", " / ".join(f"{v * 1e3:.2f}" for v in vals) + " mm")
+            row(f"{name} (RMS, per robot)", " / ".join(length(v) for v in vals))
     if s.get("disagreement_rms_m") is not None:
         row(
             "estimate disagreement RMS (peak)",
-            f"{_fmt(s['disagreement_rms_m'], ' mm', 1e3)} "
-            f"({_fmt(s.get('disagreement_max_m'), ' mm', 1e3)})",
-            f"RMS ≤ {_fmt(lim.get('disagreement_max_m'), ' mm', 1e3)}"
+            f"{length(s['disagreement_rms_m'])} ({length(s.get('disagreement_max_m'))})",
+            f"RMS ≤ {length(lim.get('disagreement_max_m'))}"
             if "disagreement" in s.get("checks", {})
             else "",
             "disagreement" if "disagreement" in s.get("checks", {}) else None,

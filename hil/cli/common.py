@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 # a daemon died (3), or lost its CAN interface mid-run (4): defined with the launcher
@@ -23,6 +24,17 @@ def positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
     if v < 1:
         raise argparse.ArgumentTypeError(f"{v} must be >= 1")
+    return v
+
+
+def seed_int(text: str) -> int:
+    """argparse type: a seed, an integer in [0, 2³² − 1] (the scenario's ``seed``)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= v <= 2**32 - 1:
+        raise argparse.ArgumentTypeError(f"{v} must be in [0, 4294967295]")
     return v
 
 
@@ -88,3 +100,61 @@ def with_guard(scn: Any, mode: str | None) -> Any:
     import config
 
     return config.with_overrides(scn, {"controller.guard.mode": mode})
+
+
+def output_dir(path: Path, option: str = "--out") -> Path:
+    """``path`` created (parents too) and writable, before anything runs.
+
+    An ``--out`` that cannot be a directory (under ``/proc``, an existing regular file, no
+    permission) is a usage error of one line naming the option, the path and why — not a
+    traceback after the run.
+    """
+    import tempfile
+
+    from hil.errors import HilInitializationError
+
+    if path.exists() and not path.is_dir():
+        raise HilInitializationError(
+            f"{option} {path}: exists and is not a directory (give a directory to write into)"
+        )
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as e:
+        why = e.strerror or type(e).__name__
+        raise HilInitializationError(
+            f"{option} {path}: cannot create or write the output directory ({why})"
+        ) from None
+    return path
+
+
+def add_json_option(p: argparse.ArgumentParser, what: str) -> None:
+    """``--json [FILE]``, the same on every command: ``what`` as JSON on stdout (instead of
+    the table), or with FILE written to FILE (and the table still printed)."""
+    p.add_argument(
+        "--json",
+        nargs="?",
+        const="-",
+        default=None,
+        metavar="FILE",
+        help=f"{what} as JSON: on stdout instead of the table, or into FILE (the table is "
+        "still printed)",
+    )
+
+
+def emit_json(target: str | None, data: Any) -> bool:
+    """Write ``data`` for ``--json`` (``"-"``: stdout); True when stdout took it (no table)."""
+    import json
+
+    if target is None:
+        return False
+    if target == "-":
+        from firmware_model.reports import json_safe
+
+        print(json.dumps(json_safe(data), indent=2, allow_nan=False))
+        return True
+    from firmware_model.reports import write_json
+
+    write_json(Path(target), data)
+    return False

@@ -66,8 +66,10 @@ def _fraction(text: str) -> float:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="shipped scenario name or YAML path")
-    p.add_argument("--interface", default=None, help="python-can interface (or CAN_INTERFACE)")
-    p.add_argument("--channel", default=None, help="python-can channel (or CAN_CHANNEL)")
+    p.add_argument(
+        "-i", "--interface", default=None, help="python-can interface (or CAN_INTERFACE)"
+    )
+    p.add_argument("-c", "--channel", default=None, help="python-can channel (or CAN_CHANNEL)")
     p.add_argument(
         "--bus",
         type=bus_channel,
@@ -76,7 +78,9 @@ def _common(p: argparse.ArgumentParser) -> None:
         metavar="NAME=CHANNEL",
         help=BUS_HELP,
     )
-    p.add_argument("--bitrate", type=positive_int, default=None, help="bit/s (or CAN_BITRATE)")
+    p.add_argument(
+        "-b", "--bitrate", type=positive_int, default=None, help="bit/s (or CAN_BITRATE)"
+    )
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument(
         "--duration",

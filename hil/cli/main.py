@@ -38,11 +38,25 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
 
 
+def version_text() -> str:
+    """``pvfc-hil X.Y.Z (python-can A, cantools B)``: the installed distributions' versions."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    def v(dist: str) -> str:
+        try:
+            return version(dist)
+        except PackageNotFoundError:
+            return "not installed"
+
+    return f"pvfc-hil {v('pvfc-hil')} (python-can {v('python-can')}, cantools {v('cantools')})"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="pvfc-hil",
         description="Decentralized PVFC of cooperative wheeled robots over CAN: HIL tools.",
     )
+    parser.add_argument("--version", action="version", version=version_text())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import json
+import time
 from pathlib import Path
 
 from firmware_model.reports import write_json
@@ -11,9 +11,14 @@ from hil.cli.common import (
     BUS_HELP,
     EXIT_VERDICT,
     add_guard_option,
+    add_json_option,
     bus_channel,
     bus_channels_arg,
+    emit_json,
+    output_dir,
+    positive_float,
     positive_int,
+    seed_int,
     with_guard,
 )
 
@@ -29,8 +34,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("scenario", nargs="?", default="seed_circle", help="shipped name or YAML path")
     p.add_argument("--out", type=Path, default=None, help="output directory (default out/NAME)")
-    p.add_argument("--interface", default="virtual", help="python-can interface (default virtual)")
-    p.add_argument("--channel", default=None, help="python-can channel (default: a fresh one)")
+    p.add_argument(
+        "-i", "--interface", default="virtual", help="python-can interface (default virtual)"
+    )
+    p.add_argument(
+        "-c", "--channel", default=None, help="python-can channel (default: a fresh one)"
+    )
+    p.add_argument(
+        "--duration",
+        type=positive_float,
+        default=None,
+        metavar="S",
+        help="run S seconds instead of the scenario's duration_s; disturbances and faults "
+        "that would start later are left out, and the verdict says which windows it judged",
+    )
+    p.add_argument(
+        "--seed", type=seed_int, default=None, metavar="N", help="override the scenario's seed"
+    )
     p.add_argument(
         "--bus",
         type=bus_channel,
@@ -40,10 +60,26 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=BUS_HELP + "; on virtual every bus not named gets a fresh channel",
     )
     p.add_argument("--log-format", choices=("blf", "asc"), default="blf")
-    p.add_argument("--telemetry-every", type=positive_int, default=1, metavar="N")
+    p.add_argument(
+        "--telemetry-every",
+        type=positive_int,
+        default=1,
+        metavar="N",
+        help="write every N-th control tick to telemetry.csv (default 1: every tick); the "
+        "metrics are computed from the rows written",
+    )
+    p.add_argument(
+        "--wall-clock",
+        action="store_true",
+        help="CAN log timestamps from the wall clock at the start (default: simulated time "
+        "from the fixed epoch 2025-01-01T00:00:00Z, so reruns are byte-identical)",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    p.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress bar and no table (exit status only)"
+    )
+    add_json_option(p, "summary.json")
     p.add_argument(
         "--dbc", type=Path, default=None, help="bus contract (default: the packaged DBC)"
     )
@@ -71,18 +107,25 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from hil.analysis.tables import print_summary, progress_bar
     from hil.faults.injector import FaultInjector, parse_fault
     from hil.run.lockstep import RunOptions, run_channels, run_lockstep
+    from hil.run.recorder import LOG_EPOCH_S
 
     scn = with_guard(config.load_file(args.scenario), args.guard)
+    if args.seed is not None:
+        scn = config.with_overrides(scn, {"seed": args.seed})
+    if args.duration is not None:
+        scn = config.with_duration(scn, args.duration)
     if args.fault:
         extra = [parse_fault(text) for text in args.fault]
         scn = config.with_overrides(scn, {"faults": [f.model_dump() for f in scn.faults] + extra})
     codec = dbc.load_file(args.dbc) if args.dbc is not None else dbc.load_file()
-    out = args.out if args.out is not None else Path("out") / scn.name
+    out = output_dir(args.out if args.out is not None else Path("out") / scn.name)
     inj = FaultInjector(scn, codec) if scn.faults else None
     bus_map = bus_channels_arg(args.bus)
     # a bus without a channel is an error before the progress bar starts
     run_channels(scn, RunOptions(interface=args.interface, channel=args.channel, channels=bus_map))
-    with progress_bar(enabled=not args.no_progress and not args.json, label=scn.name) as prog:
+    quiet = args.quiet or args.json == "-"
+    offset = time.time() if args.wall_clock else LOG_EPOCH_S
+    with progress_bar(enabled=not args.no_progress and not quiet, label=scn.name) as prog:
         res = run_lockstep(
             scn,
             RunOptions(
@@ -91,6 +134,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 channel=args.channel,
                 channels=bus_map,
                 log_name=f"can.{args.log_format}",
+                log_offset_s=offset,
                 telemetry_every=args.telemetry_every,
                 plots=not args.no_plots,
                 progress=prog,
@@ -115,8 +159,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
         # the ideal continuous-time loop, for "how close does the HIL get"
         res.summary["ideal_continuous"] = compare(scn, res.summary)
         write_json(Path(res.files["summary"]), res.summary)
-    if args.json:
-        print(json.dumps(res.summary, indent=2))
-    else:
+    if not emit_json(args.json, res.summary) and not args.quiet:
         print_summary(res.summary, res.files)
     return 0 if res.summary["verdict"] == "converged" else EXIT_VERDICT

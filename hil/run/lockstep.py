@@ -49,7 +49,7 @@ from hil.analysis.telemetry import Telemetry
 from hil.emulator.node import PlantNode
 from hil.emulator.supervisor import Supervisor
 from hil.run.bus import BusLayout, bus_channels, bus_layout, unique_virtual_channel
-from hil.run.recorder import Recorder
+from hil.run.recorder import Recorder, sent_by
 
 K = MessageKind
 
@@ -66,6 +66,9 @@ class RunOptions:
     #: channel per bus; other interfaces need every bus named)
     channels: dict[str, str] | None = None
     log_name: str = "can.blf"
+    #: added to every CAN log timestamp (s): 0 keeps simulated time; ``pvfc-hil run`` gives
+    #: :data:`~hil.run.recorder.LOG_EPOCH_S` (or the wall clock with ``--wall-clock``)
+    log_offset_s: float = 0.0
     telemetry_every: int = 1
     plots: bool = True
     stop_on_unstable: bool = True
@@ -144,7 +147,10 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
     loop: FixedRateLoop | None = None
     rt_setup: RealtimeSetup | None = None
     t0 = time.perf_counter()
-    recorder = Recorder(log_path)
+    # the log is the plant's view (it also plays the supervisor): its frames Tx, the rest Rx
+    recorder = Recorder(
+        log_path, offset_s=opts.log_offset_s, tx_ids=sent_by(codec, ("Plant", "Supervisor"))
+    )
     monitors: list[can.BusABC] = []
     sup_id = codec.frame_id(K.SUPERVISOR)
     try:

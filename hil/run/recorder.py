@@ -4,16 +4,40 @@ The file is written by python-can's own writers (BLF by default, ASC on
 request), so ``can.LogReader`` and ``python -m can.player`` read it. In
 lockstep every frame carries simulated time, so two runs with the same
 seed produce byte-identical BLF files.
+
+Timestamps: simulated time plus ``offset_s``. ``pvfc-hil run`` logs at
+:data:`LOG_EPOCH_S` + simulated time (a fixed start, so reruns stay byte-identical,
+and tools that show dates show 2025-01-01 rather than 1970), or from the wall
+clock's start with ``--wall-clock``.
+
+Direction: ``tx_ids`` are the ids the recording node sends (marked Tx,
+``is_rx = False``), every other frame is Rx; ``None`` keeps what the message says
+(a :class:`firmware_model.bus.BusPort` records its sends as Tx).
 """
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Collection, Iterable
 from pathlib import Path
 from types import TracebackType
 
 import can
 
 SUFFIXES = (".blf", ".asc")
+
+#: Default start of a lockstep CAN log: 2025-01-01T00:00:00Z (s since the Unix epoch).
+LOG_EPOCH_S = 1735689600.0
+
+
+def sent_by(codec: object, nodes: Iterable[str]) -> frozenset[int]:
+    """CAN ids the DBC says any of ``nodes`` (DBC node names: ``Plant``, ``Ctrl1``…) sends."""
+    names = set(nodes)
+    return frozenset(
+        m.frame_id
+        for m in codec.messages  # type: ignore[attr-defined]
+        if names & set(m.senders)
+    )
 
 
 class Recorder:
@@ -26,8 +50,17 @@ class Recorder:
     channel per run) must not leak into the log, or two identical runs would differ.
     """
 
-    def __init__(self, path: Path | None, channel: int = 0) -> None:
+    def __init__(
+        self,
+        path: Path | None,
+        channel: int = 0,
+        *,
+        offset_s: float = 0.0,
+        tx_ids: Collection[int] | None = None,
+    ) -> None:
         self.channel = channel
+        self.offset_s = offset_s
+        self.tx_ids = frozenset(tx_ids) if tx_ids is not None else None
         if path is not None and path.suffix not in SUFFIXES:
             raise ValueError(f"CAN log {path}: suffix must be one of {', '.join(SUFFIXES)}")
         self.path = path
@@ -41,8 +74,13 @@ class Recorder:
         """Log ``msg`` on logical ``channel`` (default: the recorder's)."""
         self.count += 1
         msg.channel = self.channel if channel is None else channel
-        if self._writer is not None:
-            self._writer.on_message_received(msg)
+        if self._writer is None:
+            return
+        out = copy.copy(msg)  # its timestamp and direction are the log's, not the sender's
+        out.timestamp = msg.timestamp + self.offset_s
+        if self.tx_ids is not None:
+            out.is_rx = msg.arbitration_id not in self.tx_ids
+        self._writer.on_message_received(out)
 
     def close(self) -> None:
         """Flush and close the file (idempotent)."""
