@@ -152,7 +152,7 @@ def test_campaign_subset_prints_the_table_and_passes(tmp_path: Path) -> None:
         "7",
         "--jobs",
         "2",
-        "--json",
+        "--json-file",
         str(out),
         timeout=1200,
     )

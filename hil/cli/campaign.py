@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import argparse
 import os
-from pathlib import Path
 from typing import Any
 
-from firmware_model.reports import write_json
-from hil.cli.common import EXIT_VERDICT, positive_float, positive_int
+from hil.cli.common import (
+    EXIT_VERDICT,
+    add_json_option,
+    emit_json,
+    positive_float,
+    positive_int,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -51,15 +55,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         nargs="+",
         metavar="CLASS",
         default=None,
-        help="run only these fault classes (and 'nominal')",
+        help="run only these fault classes; the nominal (fault-free) runs are included only "
+        "when 'nominal' is one of them",
     )
-    p.add_argument(
-        "--json",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="also write every row to FILE as JSON",
-    )
+    add_json_option(p, "every row")
     p.set_defaults(func=_cmd)
 
 
@@ -86,9 +85,8 @@ def _cmd(args: argparse.Namespace) -> int:
         cases = [c for c in cases if c.fault_class in args.only]
     rows = run_campaign(scn, cases, t_f=args.fault_start, duration_s=args.duration, jobs=args.jobs)
     config_misses = [str(m) for m in configuration_misses(scn)]
-    print_table(scn.name, rows, config_misses)
-    if args.json is not None:
-        write_json(args.json, rows)
+    if not emit_json(args, rows):
+        print_table(scn.name, rows, config_misses)
     return EXIT_VERDICT if failures(rows, config_misses) else 0
 
 

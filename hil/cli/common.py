@@ -130,31 +130,34 @@ def output_dir(path: Path, option: str = "--out") -> Path:
 
 
 def add_json_option(p: argparse.ArgumentParser, what: str) -> None:
-    """``--json [FILE]``, the same on every command: ``what`` as JSON on stdout (instead of
-    the table), or with FILE written to FILE (and the table still printed)."""
+    """``--json`` and ``--json-file FILE``, the same on every command that has them.
+
+    ``--json``: ``what`` as JSON on stdout *instead of* the table (a flag, as on
+    ``check-gains``, ``busload`` and ``check-safety``: nothing else goes to stdout, so it
+    pipes into ``jq``). ``--json-file FILE``: the same JSON written to FILE as well, the
+    table still printed.
+    """
     p.add_argument(
-        "--json",
-        nargs="?",
-        const="-",
+        "--json", action="store_true", help=f"print {what} as JSON on stdout instead of the table"
+    )
+    p.add_argument(
+        "--json-file",
+        type=Path,
         default=None,
         metavar="FILE",
-        help=f"{what} as JSON: on stdout instead of the table, or into FILE (the table is "
-        "still printed)",
+        help=f"also write {what} as JSON to FILE",
     )
 
 
-def emit_json(target: str | None, data: Any) -> bool:
-    """Write ``data`` for ``--json`` (``"-"``: stdout); True when stdout took it (no table)."""
+def emit_json(args: argparse.Namespace, data: Any) -> bool:
+    """Write ``data`` for ``--json``/``--json-file``; True when stdout took it (no table)."""
     import json
 
-    if target is None:
-        return False
-    if target == "-":
-        from firmware_model.reports import json_safe
+    from firmware_model.reports import json_safe, write_json
 
+    if getattr(args, "json_file", None) is not None:
+        write_json(args.json_file, data)
+    if getattr(args, "json", False):
         print(json.dumps(json_safe(data), indent=2, allow_nan=False))
         return True
-    from firmware_model.reports import write_json
-
-    write_json(Path(target), data)
     return False

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import logging
 import sys
 import threading
@@ -27,8 +26,11 @@ from hil.cli.common import (
     EXIT_DAEMON_DIED,
     EXIT_USAGE,
     EXIT_VERDICT,
+    add_json_option,
     bus_channel,
     bus_channels_arg,
+    emit_json,
+    output_dir,
     positive_float,
     positive_int,
 )
@@ -205,7 +207,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="passed to the controllers (plant silence that triggers a safe stop)",
     )
     p.add_argument("--plots", action="store_true", help="write the figures too")
-    p.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    add_json_option(p, "summary.json")
     p.set_defaults(func=_cmd_launch)
 
 
@@ -219,7 +221,7 @@ def _setup(args: argparse.Namespace) -> Any:
     )
     scn = config.load_file(args.scenario)
     if args.duration is not None:
-        scn = config.with_overrides(scn, {"duration_s": args.duration})
+        scn = config.with_duration(scn, args.duration)
     return scn
 
 
@@ -231,7 +233,7 @@ def _rt(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _out(args: argparse.Namespace, scn: Any) -> Path:
-    return args.out if args.out is not None else Path("out") / scn.name
+    return output_dir(args.out if args.out is not None else Path("out") / scn.name)
 
 
 def _bus(
@@ -437,9 +439,10 @@ def _cmd_launch(args: argparse.Namespace) -> int:
         from hil.analysis.plots import plot_run
 
         plot_run(scn, tel, out)
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
+    if not emit_json(args, summary):
+        from hil.analysis.tables import print_summary
+
+        print_summary(summary)  # the same table as ``run``
         print(
             f"{scn.name}: {args.mode}, {summary.get('ticks')} ticks in "
             f"{info['wall_time_s']:.1f} s wall; verdict {summary.get('verdict')}; results in {out}"

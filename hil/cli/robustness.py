@@ -5,11 +5,15 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from pathlib import Path
 from typing import Any
 
-from firmware_model.reports import write_json
-from hil.cli.common import EXIT_VERDICT, positive_float, positive_int
+from hil.cli.common import (
+    EXIT_VERDICT,
+    add_json_option,
+    emit_json,
+    positive_float,
+    positive_int,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -35,9 +39,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="length of every run (s, default: the scenario's)",
     )
     p.add_argument(
-        "--only", nargs="+", metavar="CLASS", default=None, help="run only these error classes"
+        "--only",
+        nargs="+",
+        metavar="CLASS",
+        default=None,
+        help="run only these error classes (the nominal run, every error set to none, is "
+        "always included as their reference)",
     )
-    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write rows as JSON")
+    add_json_option(p, "every row")
     p.add_argument("--fail-on-unstable", action="store_true", help="exit 1 if a run is unstable")
     p.set_defaults(func=_cmd)
 
@@ -62,9 +71,8 @@ def _cmd(args: argparse.Namespace) -> int:
             f"--duration {args.duration} must be > metrics.approach_s = {scn.metrics.approach_s}"
         )
     rows = run_table(scn, todo, duration_s=args.duration, jobs=args.jobs)
-    print_table(scn.name, rows)
-    if args.json is not None:
-        write_json(args.json, rows)
+    if not emit_json(args, rows):
+        print_table(scn.name, rows)
     unstable = [r for r in rows if r["verdict"] == "unstable"]
     return EXIT_VERDICT if args.fail_on_unstable and unstable else 0
 

@@ -123,7 +123,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     bus_map = bus_channels_arg(args.bus)
     # a bus without a channel is an error before the progress bar starts
     run_channels(scn, RunOptions(interface=args.interface, channel=args.channel, channels=bus_map))
-    quiet = args.quiet or args.json == "-"
+    quiet = args.quiet or args.json
     offset = time.time() if args.wall_clock else LOG_EPOCH_S
     with progress_bar(enabled=not args.no_progress and not quiet, label=scn.name) as prog:
         res = run_lockstep(
@@ -159,6 +159,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
         # the ideal continuous-time loop, for "how close does the HIL get"
         res.summary["ideal_continuous"] = compare(scn, res.summary)
         write_json(Path(res.files["summary"]), res.summary)
-    if not emit_json(args.json, res.summary) and not args.quiet:
+    if not emit_json(args, res.summary) and not args.quiet:
         print_summary(res.summary, res.files)
     return 0 if res.summary["verdict"] == "converged" else EXIT_VERDICT
