@@ -280,23 +280,59 @@ def _print(reports: list[BusLoad], out: dict[str, Any], file: Any = None) -> Non
         w(f"note: {note}\n")
 
 
+def frame_table(frames: list[dict[str, Any]]) -> Any:
+    """One bus's frames (``loads_dict(...)["frames"]`` rows) as a rich table."""
+    from rich.table import Table
+
+    t = Table(box=None, pad_edge=False)
+    for h, just in (
+        ("id", "right"),
+        ("name", "left"),
+        ("DLC", "right"),
+        ("period ms", "right"),
+        ("C µs", "right"),
+        ("B µs", "right"),
+        ("R µs", "right"),
+        ("D ms", "right"),
+        ("Q", "right"),
+        ("lockstep", "right"),
+        ("ok", "left"),
+    ):
+        t.add_column(h, justify=just, overflow="fold")  # type: ignore[arg-type]
+    for r in frames:
+        every = r["lockstep_every_ticks"]
+        t.add_row(
+            "-" if r["id"] is None else f"0x{r['id']:03X}",
+            r["name"],
+            str(r["dlc"]),
+            f"{r['period_ms']:g}",
+            f"{r['C_us']:.1f}",
+            f"{r['B_us']:.1f}",
+            _fmt_us(r["R_us"]),
+            f"{r['deadline_ms']:g}",
+            str(r["instances"]),
+            "-" if every is None else ("every" if every == 1 else f"1/{every}"),
+            "yes" if r["schedulable"] else "NO",
+        )
+    return t
+
+
+def _frame_table(frames: list[dict[str, Any]]) -> str:
+    """:func:`frame_table` rendered as text (no colour: it goes where ``_print`` writes)."""
+    import io
+
+    from rich.console import Console
+
+    buf = io.StringIO()
+    Console(file=buf, width=120, no_color=True, highlight=False).print(frame_table(frames))
+    return buf.getvalue()
+
+
 def _print_bus(
     report: BusLoad, entry: dict[str, Any], frames: list[dict[str, Any]], w: Any
 ) -> None:
     """One bus: the frame table, its utilization and the tightest frame."""
-    w(
-        f"{'id':>5}  {'name':<14} {'DLC':>3} {'period ms':>9} {'C µs':>6} {'B µs':>6} "
-        f"{'R µs':>9} {'D ms':>7} {'Q':>2} {'lockstep':>8}  ok\n"
-    )
-    for r in frames:
-        fid = "-" if r["id"] is None else f"0x{r['id']:03X}"
-        every = r["lockstep_every_ticks"]
-        lock = "-" if every is None else ("every" if every == 1 else f"1/{every}")
-        w(
-            f"{fid:>5}  {r['name']:<14} {r['dlc']:>3} {r['period_ms']:>9g} {r['C_us']:>6.1f} "
-            f"{r['B_us']:>6.1f} {_fmt_us(r['R_us']):>9} {r['deadline_ms']:>7g} "
-            f"{r['instances']:>2} {lock:>8}  {'yes' if r['schedulable'] else 'NO'}\n"
-        )
+    w(_frame_table(frames))
     verdict = "OK" if report.within_limit else "EXCEEDS THE LIMIT"
     w(
         f"utilization (worst case): {100 * entry['utilization']:.2f} % of the bus, limit "

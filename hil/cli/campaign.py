@@ -111,31 +111,32 @@ def _detections(r: dict[str, Any]) -> str:
     return "; ".join(parts) or "—"
 
 
-def print_table(
-    name: str, rows: list[dict[str, Any]], config_misses: list[str] | None = None
-) -> None:
-    import sys
+def campaign_table(name: str, rows: list[dict[str, Any]]) -> tuple[Any, dict[str, str]]:
+    """The campaign's rows as a rich table, and the columns left out as the same in every run.
 
-    from rich.console import Console
+    One header per cell; cells wrap (never cut). With two or more rows a column whose cells
+    are all equal tells no run apart: it is left out of the table and returned as
+    ``{header: value}`` for a note under it. ``case`` and ``verdict`` always stay.
+    """
     from rich.markup import escape
     from rich.table import Table
 
-    t = Table(title=f"fault campaign: {name}")
-    cols = (
-        ("case", "left"),
-        ("detected by (latency: cycles/ms)", "left"),
-        ("uncontrolled", "right"),
-        ("all drives safe", "right"),
-        ("excursion", "right"),
-        ("ΔE_kin", "right"),
-        ("max |τ|", "right"),
-        ("wheel work", "right"),
-        ("E after stop", "right"),
-        ("frames rec/sent", "right"),
-        ("verdict", "left"),
-    )
-    for col, just in cols:
-        t.add_column(col, justify=just, overflow="fold")  # type: ignore[arg-type]
+    cols: list[tuple[str, str, list[str]]] = [
+        (h, j, [])
+        for h, j in (
+            ("case", "left"),
+            ("detected by (latency: cycles/ms)", "left"),
+            ("uncontrolled", "right"),
+            ("all drives safe", "right"),
+            ("excursion", "right"),
+            ("ΔE_kin", "right"),
+            ("max |τ|", "right"),
+            ("wheel work", "right"),
+            ("E after stop", "right"),
+            ("frames rec/sent", "right"),
+            ("verdict", "left"),
+        )
+    ]
     for r in rows:
         T = r["T_s"]
         stop = r["time_to_safe_stop_s"]
@@ -144,7 +145,7 @@ def print_table(
         det = _detections(r)
         if to is not None:
             det += f" [timeout {to}c]"
-        t.add_row(
+        cells = (
             r["case"] + ("" if r["persistent"] or r["fault_class"] == "nominal" else " ~"),
             escape(det),
             f"{r['uncontrolled_s'] * 1e3:.0f} ms ({r['uncontrolled_cycles']}c)",
@@ -157,9 +158,35 @@ def print_table(
             f"{r['frames_recorded']}/{r['frames_sent']}",
             escape(r["verdict"]),
         )
+        for (_, _, cs), c in zip(cols, cells, strict=True):
+            cs.append(c)
+    always = {"case", "verdict"}
+    constant = {
+        h: cs[0] for h, _, cs in cols if len(rows) >= 2 and h not in always and len(set(cs)) == 1
+    }
+    kept = [c for c in cols if c[0] not in constant]
+    t = Table(title=f"fault campaign: {name}")
+    for h, just, _ in kept:
+        t.add_column(h, justify=just, overflow="fold")  # type: ignore[arg-type]
+    for j in range(len(rows)):
+        t.add_row(*(cs[j] for _, _, cs in kept))
+    return t, constant
+
+
+def print_table(
+    name: str, rows: list[dict[str, Any]], config_misses: list[str] | None = None
+) -> None:
+    import sys
+
+    from rich.console import Console
+
+    t, constant = campaign_table(name, rows)
     # a log file or pipe gets the full table, not one wrapped to 80 columns
     c = Console(width=None if sys.stdout.isatty() else 240)
     c.print(t)
+    if constant:
+        same = "; ".join(f"{h} {v}" for h, v in constant.items())
+        c.print(f"the same in every run (left out): {same}", highlight=False, markup=False)
     c.print(
         "~ intermittent fault: SG1 judged on the longest uncontrolled stretch (the onset of its "
         "decisive burst is not observable); persistent faults also from their onset. "
