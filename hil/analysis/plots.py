@@ -49,8 +49,44 @@ def _shade(ax: Axes, scn: Scenario) -> None:
         ax.axvspan(d.start_s, d.end_s, color="0.85", zorder=0, label="disturbance")
 
 
-def plot_run(scn: Scenario, tel: Telemetry, out: Path) -> dict[str, str]:
-    """Write every figure into ``out``; returns {name: path}."""
+def robust_limits(*series: np.ndarray, pad: float = 0.15) -> tuple[float, float] | None:
+    """y-limits that show the bulk of ``series`` (0.5–99.5 percentiles, padded), so a
+    start-up spike (the t = 0 transient of the constraint forces) does not set the range."""
+    vals = np.concatenate([np.asarray(v, dtype=float).ravel() for v in series])
+    vals = vals[np.isfinite(vals)]
+    if vals.size == 0:
+        return None
+    lo, hi = (float(v) for v in np.percentile(vals, [0.5, 99.5]))
+    span = max(hi - lo, 1e-9)
+    return lo - pad * span, hi + pad * span
+
+
+def sensor_reading(tel: Telemetry, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """Robot ``i``'s force-sensor reading in its own frame (N; x forward, y left).
+
+    The node's telemetry keeps the joint force on the object in the world frame as the
+    robot estimated it, ``λ̂ = −R(θ̂) F`` (``controller.estimation``); the reading is
+    ``F = −R(θ̂)ᵀ λ̂``, with θ̂ its own heading estimate.
+    """
+    lx, ly = tel.robot_col(i, "est_lam_x_N"), tel.robot_col(i, "est_lam_y_N")
+    th = tel.robot_col(i, "est_theta_rad")
+    c, s = np.cos(th), np.sin(th)
+    return -(c * lx + s * ly), -(-s * lx + c * ly)
+
+
+def _legend_outside(ax: Axes, **kw: object) -> None:
+    """The legend to the right of the axes, never over the data."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, **kw)  # type: ignore[arg-type]
+
+
+def plot_run(
+    scn: Scenario, tel: Telemetry, out: Path, figures: dict[str, Figure] | None = None
+) -> dict[str, str]:
+    """Write every figure into ``out``; returns {name: path}.
+
+    ``figures``, when given, receives each :class:`~matplotlib.figure.Figure` by name (for
+    tests and reports that look inside a figure).
+    """
     out.mkdir(parents=True, exist_ok=True)
     files: dict[str, str] = {}
     t = tel.col("t_s")
@@ -63,29 +99,57 @@ def plot_run(scn: Scenario, tel: Telemetry, out: Path) -> dict[str, str]:
         fig.tight_layout()
         fig.savefig(p, dpi=110)
         files[name] = str(p)
+        if figures is not None:
+            figures[name] = fig
 
     # 1. trajectories
     fig = Figure(figsize=(6.5, 6.0))
     ax = fig.subplots()
     px, py = path_polyline(path_field(scn), tel.col("x_o_m"), tel.col("y_o_m"))
     ax.plot(px, py, "k--", lw=1, label=f"desired {scn.field.type.replace('_', ' ')}")
-    ax.plot(tel.col("x_o_m"), tel.col("y_o_m"), lw=1.6, label="object centre")
+    xo, yo = tel.col("x_o_m"), tel.col("y_o_m")
+    ax.plot(xo, yo, lw=1.6, label="object centre")
     for i in range(1, n + 1):
         ax.plot(tel.robot_col(i, "x_m"), tel.robot_col(i, "y_m"), lw=0.9, label=f"robot {i}")
-    # object outline every few seconds
+    # the object's outline every few seconds, each labelled with its time
     step = max(1, round(4.0 / max(t[1] - t[0], 1e-9))) if t.size > 1 else 1
     atts = [(float(a[0]), float(a[1])) for a in scn.object.attachments_m]
     for j in range(0, t.size, step):
-        x, y, ph = tel.col("x_o_m")[j], tel.col("y_o_m")[j], tel.col("phi_rad")[j]
+        x, y, ph = xo[j], yo[j], tel.col("phi_rad")[j]
         c, s = math.cos(ph), math.sin(ph)
         pts = np.array([[x + c * sx - s * sy, y + s * sx + c * sy] for sx, sy in atts])
         pts = np.vstack([pts, pts[:1]]) if len(pts) > 2 else pts
-        ax.plot(pts[:, 0], pts[:, 1], color="tab:gray", lw=2, alpha=0.6)
+        ax.plot(
+            pts[:, 0],
+            pts[:, 1],
+            color="tab:gray",
+            lw=2,
+            alpha=0.6,
+            label="object every 4 s" if j == 0 else None,
+        )
+        ax.annotate(
+            f"{t[j]:g} s",
+            (float(pts[0, 0]), float(pts[0, 1])),
+            fontsize=7,
+            color="0.3",
+            xytext=(3, 3),
+            textcoords="offset points",
+        )
+    ax.plot(xo[0], yo[0], "o", color="tab:green", ms=7, label=f"start (t = {t[0]:g} s)")
+    ax.plot(xo[-1], yo[-1], "s", color="tab:red", ms=7, label=f"end (t = {t[-1]:g} s)")
+    # direction of travel: arrows along the object's path
+    for j in np.linspace(0, t.size - 2, 6).astype(int)[1:] if t.size > 2 else []:
+        ax.annotate(
+            "",
+            xy=(xo[j + 1], yo[j + 1]),
+            xytext=(xo[j], yo[j]),
+            arrowprops={"arrowstyle": "-|>", "color": "tab:blue", "lw": 1.2, "mutation_scale": 14},
+        )
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"{scn.name}: trajectories")
-    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"{scn.name}: trajectories (arrows: direction of travel)")
+    _legend_outside(ax, fontsize=8)
     save(fig, "trajectories")
 
     # 2. headings and castors
@@ -93,13 +157,19 @@ def plot_run(scn: Scenario, tel: Telemetry, out: Path) -> dict[str, str]:
     axs = fig.subplots(2, 1, sharex=True)
     for i in range(1, n + 1):
         axs[0].plot(t, tel.robot_col(i, "theta_rad"), label=f"θ{i}")
-        axs[1].plot(t, tel.robot_col(i, "castor_rad"), label=f"castor {i}")
+        axs[1].plot(t, wrap(tel.robot_col(i, "castor_rad")), label=f"castor {i}")
     axs[0].set_ylabel("heading θ (rad)")
-    axs[1].set_ylabel("castor angle (rad)")
+    axs[1].set_ylabel("castor angle (rad),\nwrapped to (−π, π]")
+    axs[1].set_ylim(-math.pi * 1.05, math.pi * 1.05)
     axs[1].set_xlabel("t (s)")
+    axs[0].set_title(
+        f"{scn.name}: robot headings and castor angles\n"
+        "θ from the world x-axis, castor from the robot's heading; counter-clockwise positive",
+        fontsize=10,
+    )
     for ax in axs:
         _shade(ax, scn)
-        ax.legend(fontsize=8)
+        _legend_outside(ax, fontsize=8)
     save(fig, "angles")
 
     # 3. φ vs φ_d
@@ -120,38 +190,81 @@ def plot_run(scn: Scenario, tel: Telemetry, out: Path) -> dict[str, str]:
     save(fig, "phi")
 
     # 4. constraint forces
-    fig = Figure(figsize=(8, 2.2 * n + 1))
-    axs = fig.subplots(n, 1, sharex=True, squeeze=False)
+    fig = Figure(figsize=(11, 2.4 * n + 1))
+    axs = fig.subplots(n, 2, sharex=True, squeeze=False)
     for i in range(1, n + 1):
         ax = axs[i - 1, 0]
-        ax.plot(t, tel.robot_col(i, "lam_x_N"), label="λx")
-        ax.plot(t, tel.robot_col(i, "lam_y_N"), label="λy")
-        ax.set_ylabel(f"robot {i} (N)")
+        lx, ly = tel.robot_col(i, "lam_x_N"), tel.robot_col(i, "lam_y_N")
+        ax.plot(t, lx, lw=0.9, label="λx (world x)")
+        ax.plot(t, ly, lw=0.9, label="λy (world y)")
+        ax.set_ylabel(f"robot {i}: true λ (N)")
+        lim = robust_limits(lx, ly)
+        if lim is not None:
+            ax.set_ylim(*lim)
         _shade(ax, scn)
-        ax.legend(fontsize=8, loc="upper right")
+        _legend_outside(ax, fontsize=7)
+        ax = axs[i - 1, 1]
+        fx, fy = sensor_reading(tel, i)
+        ax.plot(t, fx, lw=0.9, label="Fx (forward)")
+        ax.plot(t, fy, lw=0.9, label="Fy (left)")
+        ax.set_ylabel(f"robot {i}: sensor (N)")
+        lim = robust_limits(fx, fy)
+        if lim is not None:
+            ax.set_ylim(*lim)
+        _shade(ax, scn)
+        _legend_outside(ax, fontsize=7)
     axs[-1, 0].set_xlabel("t (s)")
-    axs[0, 0].set_title("constraint forces on the object")
+    axs[-1, 1].set_xlabel("t (s)")
+    axs[0, 0].set_title("plant's true joint force on the object,\nworld frame", fontsize=10)
+    axs[0, 1].set_title("what each robot's force sensor read,\nin its own frame", fontsize=10)
     save(fig, "forces")
 
     # 5. energies
-    fig = Figure(figsize=(8, 4))
-    ax = fig.subplots()
+    fig = Figure(figsize=(9, 6.5))
+    ax, ax2 = fig.subplots(2, 1, sharex=True)
+    styles = ("-", "--", "-.", ":")
     for i in range(1, n + 1):
-        ax.plot(t, tel.robot_col(i, "k_J"), label=f"k{i} (robot {i}'s own)")
-    ax.plot(t, tel.col("E_aug_J"), "k", lw=1.4, label="Σk (true object velocity)")
-    e0 = tel.col("E_aug_J")[0]
-    ax.plot(t, e0 + tel.col("W_ext_J"), "k:", label="Σk(0) + external work")
-    _shade(ax, scn)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("augmented kinetic energy (J)")
-    ax.legend(fontsize=8)
+        # distinct dashes and widths: equal shares draw on top of each other
+        ax.plot(
+            t,
+            tel.robot_col(i, "k_J"),
+            ls=styles[(i - 1) % 4],
+            lw=2.2 - 0.4 * ((i - 1) % 3),
+            label=f"k{i} (robot {i}'s own)",
+        )
+    e = tel.col("E_aug_J")
+    wext = tel.col("W_ext_J")
+    ax.plot(t, e, "k", lw=1.4, label="Σk (true object velocity)")
+    ax.plot(t, e[0] + wext, "k:", label="Σk(0) + external work")
+    ax.set_ylabel("augmented kinetic\nenergy (J)")
+    ax.set_title("augmented energies (top) and their change from t = 0 (bottom)", fontsize=10)
+    for i in range(1, n + 1):
+        k = tel.robot_col(i, "k_J")
+        k0 = k[np.isfinite(k)][0] if np.isfinite(k).any() else math.nan
+        ax2.plot(t, k - k0, ls=styles[(i - 1) % 4], lw=1.0, label=f"k{i} − k{i}(0)")
+    ax2.plot(t, e - e[0], "k", lw=1.4, label="ΔΣk")
+    ax2.plot(t, wext, "k:", label="external work")
+    ax2.plot(t, e - e[0] - wext, color="tab:red", lw=1.2, label="ΔΣk − external work\n(the leak)")
+    ax2.axhline(0.0, color="0.5", lw=0.6)
+    ax2.set_ylabel("change (J)")
+    ax2.set_xlabel("t (s)")
+    for a in (ax, ax2):
+        _shade(a, scn)
+        _legend_outside(a, fontsize=8)
     save(fig, "energies")
 
     # 6. radial error
     fig = Figure(figsize=(8, 3.5))
     ax = fig.subplots()
     ax.semilogy(t, np.abs(tel.col("radial_err_m")) + 1e-9)
-    ax.axhline(scn.metrics.radial_rms_max_m, color="r", ls="--", lw=1, label="2 mm")
+    thr = scn.metrics.radial_rms_max_m
+    ax.axhline(
+        thr,
+        color="r",
+        ls="--",
+        lw=1,
+        label=f"radial_rms_max_m = {thr * 1e3:g} mm (the scenario's RMS limit)",
+    )
     _shade(ax, scn)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("distance to the path (m)")

@@ -161,3 +161,12 @@ def emit_json(args: argparse.Namespace, data: Any) -> bool:
         print(json.dumps(json_safe(data), indent=2, allow_nan=False))
         return True
     return False
+
+
+def write_scenario(scn: Any, out: Path) -> Path:
+    """``out/scenario.yaml``: the scenario as run (overrides applied), for ``pvfc-hil plot``."""
+    import yaml
+
+    path = out / "scenario.yaml"
+    path.write_text(yaml.safe_dump(scn.model_dump(mode="json"), sort_keys=False), encoding="utf-8")
+    return path

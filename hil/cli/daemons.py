@@ -33,6 +33,7 @@ from hil.cli.common import (
     output_dir,
     positive_float,
     positive_int,
+    write_scenario,
 )
 
 
@@ -433,6 +434,7 @@ def _cmd_launch(args: argparse.Namespace) -> int:
         print("pvfc-hil: error: the plant wrote no results", file=sys.stderr)
         return EXIT_DAEMON_DIED
     summary, tel = merge_run(scn, out)
+    write_scenario(scn, out)  # for ``pvfc-hil plot``
     summary["launch_wall_time_s"] = info["wall_time_s"]
     write_json(out / "summary.json", summary)
     if args.plots:

@@ -30,6 +30,8 @@ COMMAND_MODULES = (
     "hil.cli.campaign",
     "hil.cli.robustness",
     "hil.cli.compare",
+    "hil.cli.plot",
+    "hil.cli.telemetry_doc",
 )
 
 

@@ -20,6 +20,7 @@ from hil.cli.common import (
     positive_int,
     seed_int,
     with_guard,
+    write_scenario,
 )
 
 
@@ -159,6 +160,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         # the ideal continuous-time loop, for "how close does the HIL get"
         res.summary["ideal_continuous"] = compare(scn, res.summary)
         write_json(Path(res.files["summary"]), res.summary)
+    res.files["scenario"] = str(write_scenario(scn, out))  # for ``pvfc-hil plot``
     if not emit_json(args, res.summary) and not args.quiet:
         print_summary(res.summary, res.files)
     return 0 if res.summary["verdict"] == "converged" else EXIT_VERDICT

@@ -1,0 +1,70 @@
+"""``pvfc-hil plot OUT_DIR``: redraw every figure of a run from its ``telemetry.csv``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "plot",
+        help="redraw every figure of a run from its telemetry.csv (no rerun)",
+        description="Read OUT_DIR/telemetry.csv and write every figure of the run into "
+        "OUT_DIR again (or into --out). The scenario is OUT_DIR/scenario.yaml (written by "
+        "run and launch), else --scenario, else the name in OUT_DIR/summary.json.",
+    )
+    p.add_argument("out_dir", type=Path, metavar="OUT_DIR", help="a run's output directory")
+    p.add_argument(
+        "--scenario", default=None, help="shipped name or YAML path (default: see above)"
+    )
+    p.add_argument("--out", type=Path, default=None, help="where to write (default OUT_DIR)")
+    p.set_defaults(func=_cmd_plot)
+
+
+def scenario_of(out_dir: Path, given: str | None) -> Any:
+    """The scenario a run in ``out_dir`` ran (see the command's description)."""
+    import json
+
+    import config
+    from hil.errors import HilInitializationError
+
+    if given is not None:
+        return config.load_file(given)
+    if (out_dir / "scenario.yaml").is_file():
+        return config.load_file(out_dir / "scenario.yaml")
+    summary = out_dir / "summary.json"
+    if summary.is_file():
+        name = json.loads(summary.read_text()).get("scenario")
+        if name in config.shipped_scenarios():
+            return config.load_file(name)
+    raise HilInitializationError(
+        f"{out_dir}: no scenario.yaml and no shipped scenario named in summary.json: "
+        "give --scenario NAME|FILE"
+    )
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from hil.analysis.plots import plot_run
+    from hil.analysis.telemetry import Telemetry
+    from hil.cli.common import output_dir
+    from hil.errors import HilInitializationError
+
+    csv = args.out_dir / "telemetry.csv"
+    if not csv.is_file():
+        raise HilInitializationError(f"{csv}: no such file (OUT_DIR must hold a run's results)")
+    scn = scenario_of(args.out_dir, args.scenario)
+    try:
+        tel = Telemetry.read_csv(csv)
+    except ValueError as e:
+        raise HilInitializationError(f"{csv}: not a telemetry table ({e})") from None
+    if tel.n_robots != scn.n_robots:
+        raise HilInitializationError(
+            f"{csv}: {tel.n_robots} robots in the telemetry, scenario {scn.name} has {scn.n_robots}"
+        )
+    out = output_dir(args.out if args.out is not None else args.out_dir)
+    files = plot_run(scn, tel, out)
+    for name, path in files.items():
+        print(f"  {name}: {path}")
+    return 0
