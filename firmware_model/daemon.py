@@ -47,7 +47,7 @@ from typing import Any
 import can
 
 from config import Scenario
-from dbc import Codec, MessageKind, NodeState
+from dbc import STOPPED_STATES, Codec, MessageKind, NodeState
 from dbc import load_file as load_dbc
 from firmware_model.bus import BusPort
 from firmware_model.daemon_base import DaemonBase, DaemonOptions
@@ -144,6 +144,8 @@ class ControllerDaemon(DaemonBase):
         self.plant_timeouts = 0
         self.phase_lock: dict[str, float] | None = None
         self._t_end = 0.0  # node time of the shutdown frames
+        #: node time and state after the step of the last tick that had the plant's SYNC
+        self._last_sync: tuple[float, NodeState] | None = None
         self._t0 = 0.0
         self._writer: can.Listener | None = None
         out = self.opts.out_dir
@@ -269,6 +271,7 @@ class ControllerDaemon(DaemonBase):
         def body(tick: Tick) -> bool:
             t = tick.deadline - t0
             odo_stamp: float | None = None
+            synced = False
             while (msg := self._recv(0.0)) is not None:
                 # a plant frame is sampled at its tick's time on the plant's grid
                 # (frames before SYNC j belong to tick j): exact sample spacing,
@@ -278,6 +281,7 @@ class ControllerDaemon(DaemonBase):
                 if k is not None:
                     state["sync"] = k
                     state["last_plant"] = tick.woke
+                    synced = True
                 elif aid == self._plant_status_id:
                     state["last_plant"] = tick.woke
                 elif aid == self._odo_id:
@@ -287,6 +291,8 @@ class ControllerDaemon(DaemonBase):
                     self._plant_silent()
             wall = o.wall()
             self._send(node.step(t), wall)
+            if synced:  # the plant was still running at this tick
+                self._last_sync = (t, NodeState(node.state))
             if odo_stamp is not None and 0.0 <= wall - odo_stamp < LATENCY_PLAUSIBLE_S:
                 loop.record_latency(wall - odo_stamp)
             if t >= state["next_timing"]:
@@ -324,11 +330,39 @@ class ControllerDaemon(DaemonBase):
             "telemetry_columns": list(FILE_COLUMNS),
             "telemetry_rows": self.telemetry.rows,
         }
+        out["end_of_run"] = self._end_of_run()
         if self.phase_lock is not None:
             out["phase_lock"] = self.phase_lock
         if self.log_path is not None:
             out["can_log"] = str(self.log_path)
         return out
+
+    def _end_of_run(self) -> dict[str, Any] | None:
+        """How a realtime run ended for this node: ``stopped_by`` is ``"run_end"`` when the
+        node was still running at the plant's last SYNC and only stopped after it (the
+        plant ended the run: its streams stop, so the timeouts fire — not a fault of the
+        run), ``"fault"`` when it had stopped while the plant still ran, ``None`` when it
+        never stopped. ``faults_after_plant_end``: faults first raised after that SYNC.
+        ``None`` before any SYNC (lockstep: the plant's SYNC ends the run in step)."""
+        if self._last_sync is None:
+            return None
+        t_last, st = self._last_sync
+        node = self.node
+        # from the last SYNC's tick on (a stream's first frame missing is seen at that tick)
+        late = sorted(k for k, t in node.first_fault_t.items() if t >= t_last - self.T_s)
+        stopped_now = NodeState(node.state) in STOPPED_STATES
+        if st in STOPPED_STATES:
+            by: str | None = "fault"
+        elif stopped_now:
+            by = "run_end"
+        else:
+            by = None
+        return {
+            "last_sync_t_s": t_last,
+            "state_at_last_sync": st.name,
+            "faults_after_plant_end": late,
+            "stopped_by": by,
+        }
 
     def _write_outputs(self) -> None:
         out = self.opts.out_dir

@@ -97,7 +97,7 @@ def plot_run(
     def save(fig: Figure, name: str) -> None:
         p = out / f"{name}.png"
         fig.tight_layout()
-        fig.savefig(p, dpi=110)
+        fig.savefig(p, dpi=110, bbox_inches="tight")  # legends outside the axes included
         files[name] = str(p)
         if figures is not None:
             figures[name] = fig
@@ -136,7 +136,7 @@ def plot_run(
             textcoords="offset points",
         )
     ax.plot(xo[0], yo[0], "o", color="tab:green", ms=7, label=f"start (t = {t[0]:g} s)")
-    ax.plot(xo[-1], yo[-1], "s", color="tab:red", ms=7, label=f"end (t = {t[-1]:g} s)")
+    ax.plot(xo[-1], yo[-1], "s", color="tab:red", ms=7, label=f"end (t = {t[-1]:.4g} s)")
     # direction of travel: arrows along the object's path
     for j in np.linspace(0, t.size - 2, 6).astype(int)[1:] if t.size > 2 else []:
         ax.annotate(
