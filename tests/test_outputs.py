@@ -256,7 +256,7 @@ def test_radial_threshold_is_the_scenarios(figs: tuple[dict[str, Any], Telemetry
     ax = figs[0]["radial_error"].axes[0]
     labels = [ln.get_label() for ln in ax.get_lines()]
     assert any("3.5 mm" in lb for lb in labels) and not any(lb == "2 mm" for lb in labels)
-    thr = [ln for ln in ax.get_lines() if "3.5 mm" in ln.get_label()][0]
+    thr = next(ln for ln in ax.get_lines() if "3.5 mm" in ln.get_label())
     assert thr.get_ydata()[0] == pytest.approx(0.0035)
 
 
@@ -290,7 +290,7 @@ def test_energies_change_panel_and_k1_visible(figs: tuple[dict[str, Any], Teleme
     k1, k2 = (ln for ln in top.get_lines() if ln.get_label().startswith(("k1", "k2")))
     assert (k1.get_linestyle(), k1.get_linewidth()) != (k2.get_linestyle(), k2.get_linewidth())
     assert "change" in change.get_ylabel()
-    leak = [ln for ln in change.get_lines() if "leak" in ln.get_label()][0]
+    leak = next(ln for ln in change.get_lines() if "leak" in ln.get_label())
     e, w = tel.col("E_aug_J"), tel.col("W_ext_J")
     np.testing.assert_allclose(leak.get_ydata(), e - e[0] - w)
 
@@ -311,7 +311,7 @@ def test_trajectories_times_start_end_direction(
 
 
 def test_angles_title_wrap_and_sign(figs: tuple[dict[str, Any], Telemetry, Any]) -> None:
-    figures, tel, _ = figs
+    figures, _tel, _ = figs
     top, castor = figures["angles"].axes[:2]
     assert "counter-clockwise positive" in top.get_title()
     for ln in castor.get_lines():

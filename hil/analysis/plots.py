@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -74,9 +75,9 @@ def sensor_reading(tel: Telemetry, i: int) -> tuple[np.ndarray, np.ndarray]:
     return -(c * lx + s * ly), -(-s * lx + c * ly)
 
 
-def _legend_outside(ax: Axes, **kw: object) -> None:
+def _legend_outside(ax: Axes, **kw: Any) -> None:
     """The legend to the right of the axes, never over the data."""
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, **kw)  # type: ignore[arg-type]
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, **kw)
 
 
 def plot_run(
@@ -198,9 +199,9 @@ def plot_run(
         ax.plot(t, lx, lw=0.9, label="λx (world x)")
         ax.plot(t, ly, lw=0.9, label="λy (world y)")
         ax.set_ylabel(f"robot {i}: true λ (N)")
-        lim = robust_limits(lx, ly)
-        if lim is not None:
-            ax.set_ylim(*lim)
+        yl = robust_limits(lx, ly)
+        if yl is not None:
+            ax.set_ylim(*yl)
         _shade(ax, scn)
         _legend_outside(ax, fontsize=7)
         ax = axs[i - 1, 1]
@@ -208,9 +209,9 @@ def plot_run(
         ax.plot(t, fx, lw=0.9, label="Fx (forward)")
         ax.plot(t, fy, lw=0.9, label="Fy (left)")
         ax.set_ylabel(f"robot {i}: sensor (N)")
-        lim = robust_limits(fx, fy)
-        if lim is not None:
-            ax.set_ylim(*lim)
+        yl = robust_limits(fx, fy)
+        if yl is not None:
+            ax.set_ylim(*yl)
         _shade(ax, scn)
         _legend_outside(ax, fontsize=7)
     axs[-1, 0].set_xlabel("t (s)")

@@ -78,7 +78,7 @@ def judged_text(s: dict[str, Any]) -> str:
 
 def _after_skipped(s: dict[str, Any]) -> bool:
     a = (s.get("windows") or {}).get("after")
-    return bool(a) and not a["judged"]
+    return a is not None and not a["judged"]
 
 
 def summary_table(s: dict[str, Any]) -> Table:
