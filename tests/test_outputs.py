@@ -372,6 +372,34 @@ def test_run_log_direction_epoch_and_reruns(tmp_path: Path) -> None:
     assert abs(_first(w / "can.blf")[0].timestamp - time.time()) < 600
 
 
+def test_run_log_has_the_diagnostics_frames(tmp_path: Path) -> None:
+    codec = dbc.load_file()
+    K = dbc.MessageKind
+    diag = {codec.frame_id(K.PLANT_TIMING)} | {
+        codec.frame_id(k, r) for k in (K.TIMING, K.LATENCY) for r in (1, 2)
+    }
+    assert all(0x500 <= i < 0x600 for i in diag)
+    cli("run", "--duration", "0.5", "--out", str(tmp_path / "d"), "-q", "--no-plots")
+    cli(
+        "run",
+        "--duration",
+        "0.5",
+        "--out",
+        str(tmp_path / "n"),
+        "-q",
+        "--no-plots",
+        "--no-diagnostics",
+    )
+    msgs = _first(tmp_path / "d" / "can.blf")
+    per_id = {i: [m for m in msgs if m.arbitration_id == i] for i in diag}
+    assert {i: len(v) for i, v in per_id.items()} == dict.fromkeys(diag, 5)  # 100 ms cycle
+    for i, v in per_id.items():  # decodable with the DBC; lockstep: simulated time, all 0
+        decoded = codec.database.decode_message(i, bytes(v[0].data))
+        assert decoded and all(x == 0 for x in decoded.values())
+        assert v[0].is_rx == (i != codec.frame_id(K.PLANT_TIMING))
+    assert not any(m.arbitration_id in diag for m in _first(tmp_path / "n" / "can.blf"))
+
+
 def test_bus_port_logs_its_sends_as_tx() -> None:
     from firmware_model.bus import BusPort
 

@@ -239,7 +239,16 @@ def test_in_process_run_on_vcan_equals_the_virtual_run(
     out = tmp_path / "run"
     argv = cli("run", str(scenarios["short"]), "--interface", "socketcan", "--channel", tools)
     res = subprocess.run(
-        [*argv, "--out", str(out), "--no-plots", "--no-progress", "--no-baseline", "--json"],
+        [
+            *argv,
+            "--out",
+            str(out),
+            "--no-plots",
+            "--no-progress",
+            "--no-baseline",
+            "--no-diagnostics",  # the library's reference run sends none
+            "--json",
+        ],
         capture_output=True,
         text=True,
         timeout=600,

@@ -75,6 +75,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="CAN log timestamps from the wall clock at the start (default: simulated time "
         "from the fixed epoch 2025-01-01T00:00:00Z, so reruns are byte-identical)",
     )
+    p.add_argument(
+        "--no-diagnostics",
+        action="store_true",
+        help="do not send the loop diagnostics (R{i}_Timing, R{i}_Latency, PlantTiming, "
+        "0x5xx; in lockstep all zero: simulated time has no jitter or execution time)",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
@@ -136,6 +142,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 channels=bus_map,
                 log_name=f"can.{args.log_format}",
                 log_offset_s=offset,
+                diagnostics=not args.no_diagnostics,
                 telemetry_every=args.telemetry_every,
                 plots=not args.no_plots,
                 progress=prog,

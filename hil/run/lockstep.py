@@ -33,6 +33,7 @@ from config import Scenario
 from dbc import Codec, MessageKind, SupervisorCommand
 from dbc import load_file as load_dbc
 from firmware_model.bus import can_filters, drain, open_bus
+from firmware_model.diagnostics import LoopStats
 from firmware_model.node import ControllerNode
 from firmware_model.params import PathField, path_field
 from firmware_model.reports import write_json
@@ -69,6 +70,12 @@ class RunOptions:
     #: added to every CAN log timestamp (s): 0 keeps simulated time; ``pvfc-hil run`` gives
     #: :data:`~hil.run.recorder.LOG_EPOCH_S` (or the wall clock with ``--wall-clock``)
     log_offset_s: float = 0.0
+    #: send the loop diagnostics (``R{i}_Timing``, ``R{i}_Latency``, ``PlantTiming``) at their
+    #: DBC cycle, as the realtime daemons do (``pvfc-hil run`` does; off by default, so a
+    #: library run's traffic is what it always was). In lockstep they carry simulated time:
+    #: a tick has no jitter, no misses and takes no time, so every value is 0; with
+    #: ``realtime`` they are the loop's measured statistics.
+    diagnostics: bool = False
     telemetry_every: int = 1
     plots: bool = True
     stop_on_unstable: bool = True
@@ -153,6 +160,8 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
     )
     monitors: list[can.BusABC] = []
     sup_id = codec.frame_id(K.SUPERVISOR)
+    diag_every = max(1, round(codec.cycle_time_s(K.TIMING) / ticker.T_s))
+    plant_timing_tx = codec.sender(K.PLANT_TIMING) if opts.diagnostics else None
     try:
         for ch in channels:
             monitors.append(open_bus(opts.interface, ch, receive_own_messages=True))
@@ -195,6 +204,16 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
                         for m in nd.step(t):
                             bus.send(m)
                             sent += 1
+            if opts.diagnostics and k % diag_every == 0:
+                stats = loop.stats() if loop is not None else LoopStats()
+                for nd, bus in zip(nodes, ctrl_buses, strict=True):
+                    if isinstance(nd, ControllerNode):
+                        for m in nd.timing_frames(t, stats):
+                            bus.send(m)
+                            sent += 1
+                for pb in plant_buses:
+                    pb.send(_plant_timing(codec, plant_timing_tx, t, stats))
+                    sent += 1
             for bi, pb in enumerate(plant_buses):
                 for msg in drain(pb):
                     plant.receive(msg, bi)
@@ -259,6 +278,18 @@ def run_lockstep(scn: Scenario, opts: RunOptions | None = None) -> RunResult:
 
             res.files.update(plot_run(scn, tel, out))
     return res
+
+
+def _plant_timing(codec: Codec, tx: Any, t: float, stats: LoopStats) -> can.Message:
+    """``PlantTiming`` with the loop's jitter and misses (saturated at the signals' ranges)."""
+    values = {
+        "JitterP50": stats.jitter_p50_us,
+        "JitterP99": stats.jitter_p99_us,
+        "JitterMax": stats.jitter_max_us,
+        "Misses": stats.misses,
+    }
+    msg: can.Message = tx.message(codec.saturate(K.PLANT_TIMING, values), timestamp=t)
+    return msg
 
 
 def bus_summary(layout: BusLayout, recorded: list[int]) -> dict[str, dict[str, Any]]:
