@@ -496,3 +496,52 @@ def test_launch_prints_runs_summary_table(tmp_path: Path) -> None:
     assert p.returncode == 1, p.stderr  # 0.3 s: not converged
     assert "seed_circle: NOT_CONVERGED" in p.stdout and "radial RMS before" in p.stdout
     assert (tmp_path / "scenario.yaml").exists()
+
+
+# ------------------------------------------------------------------ §2 watching a live bus
+@pytest.mark.multiprocess
+def test_can_logger_records_a_remote_bus_as_the_readme_says(tmp_path: Path) -> None:
+    """README: ``python -m can.logger -i remote -c ws://127.0.0.1:PORT/`` on the bus
+    ``launch --remote-server`` serves: a frame sent through the server lands in its log."""
+    import signal
+
+    from hil.daemons.remote import free_port, remote_url, start_remote_server
+
+    port = free_port()
+    srv = start_remote_server(port, tmp_path / "server.log")
+    log = tmp_path / "live.asc"
+    logger = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "can.logger",
+            "-i",
+            "remote",
+            "-c",
+            remote_url(port),
+            "-f",
+            str(log),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        time.sleep(3.0)  # the logger connects
+        with can.Bus(interface="remote", channel=remote_url(port)) as bus:
+            for j in range(5):
+                bus.send(
+                    can.Message(arbitration_id=0x301, data=bytes([j] * 8), is_extended_id=False)
+                )
+            time.sleep(1.0)
+        logger.send_signal(signal.SIGINT)
+        logger.wait(timeout=20)
+    finally:
+        if logger.poll() is None:
+            logger.kill()
+        srv.kill()
+        srv.close()
+    got = [m for m in can.LogReader(str(log)) if m.arbitration_id == 0x301]
+    assert [bytes(m.data)[0] for m in got] == list(range(5)), (
+        logger.stderr.read() if logger.stderr else ""
+    )
