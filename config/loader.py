@@ -52,7 +52,9 @@ def load_file(path: str | Path) -> Scenario:
     relative to the file, or a shipped name); its keys are merged over the
     base (mappings deep-merged, lists replaced; a mapping whose ``type`` or
     ``kind`` differs from the base's replaces it: ``field: {type: ellipse, …}``
-    over a circle does not inherit ``radius_m``).
+    over a circle does not inherit ``radius_m``). A file that extends another without a
+    ``name`` of its own is named after its file (``my_run.yaml`` → ``my_run``), never the
+    base's, so it does not write over the base's ``out/NAME``.
     """
     p = scenario_path(path)
     data = _read_mapping(p, seen=())
@@ -70,7 +72,16 @@ def _read_mapping(p: Path, seen: tuple[Path, ...]) -> dict[str, Any]:
         return data
     if not isinstance(base, str):
         raise ConfigError(str(p), [f"extends = {base!r}: must be a file name"])
-    bp = (p.parent / base) if (p.parent / base).exists() else scenario_path(base)
+    if (p.parent / base).exists():
+        bp = p.parent / base
+    elif (CONFIG_DIR / base).is_file():  # a shipped file named with its suffix
+        bp = CONFIG_DIR / base
+    else:
+        bp = scenario_path(base)
+    if "name" not in data:
+        # a file that extends another is its own scenario: its outputs (out/NAME) and titles
+        # must not be the base's
+        data["name"] = p.stem
     if bp.resolve() in seen or bp.resolve() == p.resolve():
         raise ConfigError(str(p), [f"extends = {base!r}: circular extends"])
     return _merge(_read_mapping(bp, (*seen, p.resolve())), data)

@@ -545,3 +545,25 @@ def test_can_logger_records_a_remote_bus_as_the_readme_says(tmp_path: Path) -> N
     assert [bytes(m.data)[0] for m in got] == list(range(5)), (
         logger.stderr.read() if logger.stderr else ""
     )
+
+
+# ------------------------------------------------------------------ §1 outputs overwritten
+def test_extends_without_a_name_is_its_own_scenario(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``extends: seed_circle`` without ``name`` is named after its file (not the base: it
+    would write over out/seed_circle/ and be titled so); ``extends: seed_circle.yaml``, with
+    the suffix, finds the shipped file from any directory."""
+    monkeypatch.chdir(tmp_path)
+    for base in ("seed_circle", "seed_circle.yaml"):
+        f = tmp_path / "my_variant.yaml"
+        f.write_text(f"extends: {base}\nduration_s: 0.2\ndisturbances: []\n")
+        scn = config.load_file(f)
+        assert scn.name == "my_variant"
+        assert scn.controller == config.load_file("seed_circle").controller
+    named = tmp_path / "named.yaml"
+    named.write_text("extends: seed_circle\nname: kept\n")
+    assert config.load_file(named).name == "kept"
+    p = cli("run", str(f), "-q", "--no-plots")
+    assert p.returncode == 1 and (tmp_path / "out" / "my_variant" / "summary.json").exists()
+    assert not (tmp_path / "out" / "seed_circle").exists()
