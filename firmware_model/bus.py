@@ -27,6 +27,11 @@ from firmware_model.errors import NodeInitializationError, NodeOperationError
 
 log = logging.getLogger(__name__)
 
+#: Where a lockstep CAN log's simulated time starts: 2025-01-01T00:00:00Z (s since the Unix
+#: epoch). A fixed, documented start keeps reruns byte-identical and shows a real date in
+#: tools that print one; realtime logs carry the wall clock.
+LOG_EPOCH_S = 1735689600.0
+
 #: Acceptance mask of a standard (CAN 2.0A) identifier: all 11 bits must match.
 STANDARD_ID_MASK = 0x7FF
 

@@ -37,6 +37,7 @@ writes its per-tick telemetry (``r{i}_telemetry.npy``) and a JSON report.
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import threading
@@ -49,7 +50,7 @@ import can
 from config import Scenario
 from dbc import STOPPED_STATES, Codec, MessageKind, NodeState
 from dbc import load_file as load_dbc
-from firmware_model.bus import BusPort
+from firmware_model.bus import LOG_EPOCH_S, BusPort
 from firmware_model.daemon_base import DaemonBase, DaemonOptions
 from firmware_model.errors import NodeInitializationError
 from firmware_model.faults import FaultFlag
@@ -160,6 +161,9 @@ class ControllerDaemon(DaemonBase):
 
     def _log(self, msg: can.Message) -> None:
         if self._writer is not None:
+            if self.opts.mode == "lockstep":  # simulated time, from the fixed epoch
+                msg = copy.copy(msg)
+                msg.timestamp += LOG_EPOCH_S
             self._writer.on_message_received(msg)
 
     def _send(self, frames: list[can.Message], stamp: float | None = None) -> None:

@@ -567,3 +567,27 @@ def test_extends_without_a_name_is_its_own_scenario(
     p = cli("run", str(f), "-q", "--no-plots")
     assert p.returncode == 1 and (tmp_path / "out" / "my_variant" / "summary.json").exists()
     assert not (tmp_path / "out" / "seed_circle").exists()
+
+
+def test_daemon_logs_direction_and_epoch(tmp_path: Path) -> None:
+    """The daemons' logs are each node's view: the plant's can.blf marks the plant's and
+    supervisor's frames Tx and the controllers' Rx; r1.blf marks robot 1's own frames Tx.
+    Lockstep logs start at the fixed epoch."""
+    from hil.daemons.threads import run_threads
+
+    scn = config.with_duration(config.load_file("seed_circle"), 0.2)
+    run_threads(scn, "lockstep", tmp_path)
+    codec = dbc.load_file()
+    for log, own in (
+        (tmp_path / "can.blf", ("Plant", "Supervisor")),
+        (tmp_path / "r1.blf", ("Ctrl1",)),
+    ):
+        ids = sent_by(codec, own)
+        msgs = _first(log)
+        tx = {m.arbitration_id for m in msgs if not m.is_rx}
+        rx = {m.arbitration_id for m in msgs if m.is_rx}
+        assert tx and rx and tx <= ids and not (rx & ids), log.name
+        assert msgs[0].timestamp == pytest.approx(LOG_EPOCH_S, abs=1.0)
+    assert codec.frame_id(dbc.MessageKind.MOTOR_CMD, 1) in {
+        m.arbitration_id for m in _first(tmp_path / "r1.blf") if not m.is_rx
+    }

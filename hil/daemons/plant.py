@@ -59,7 +59,7 @@ import numpy as np
 from config import Scenario
 from dbc import Codec, MessageKind, SupervisorCommand
 from dbc import load_file as load_dbc
-from firmware_model.bus import BusPort
+from firmware_model.bus import LOG_EPOCH_S, BusPort
 from firmware_model.daemon_base import DaemonBase, DaemonOptions
 from firmware_model.node import ControllerNode
 from firmware_model.reports import write_json
@@ -245,7 +245,9 @@ class PlantDaemon(DaemonBase):
 
     # ------------------------------------------------------------ frames
     def _open(self) -> None:
-        self.recorder = Recorder(self.log_path)
+        # lockstep: simulated time from the fixed epoch; realtime frames carry the wall clock
+        offset = LOG_EPOCH_S if self.opts.mode == "lockstep" else 0.0
+        self.recorder = Recorder(self.log_path, offset_s=offset)
 
     def _record(self, msg: can.Message, bus: int = 0) -> None:
         self.recorder.write(msg, bus)

@@ -24,10 +24,9 @@ from types import TracebackType
 
 import can
 
-SUFFIXES = (".blf", ".asc")
+from firmware_model.bus import LOG_EPOCH_S as LOG_EPOCH_S  # 2025-01-01T00:00:00Z
 
-#: Default start of a lockstep CAN log: 2025-01-01T00:00:00Z (s since the Unix epoch).
-LOG_EPOCH_S = 1735689600.0
+SUFFIXES = (".blf", ".asc")
 
 
 def sent_by(codec: object, nodes: Iterable[str]) -> frozenset[int]:
