@@ -591,3 +591,21 @@ def test_daemon_logs_direction_and_epoch(tmp_path: Path) -> None:
     assert codec.frame_id(dbc.MessageKind.MOTOR_CMD, 1) in {
         m.arbitration_id for m in _first(tmp_path / "r1.blf") if not m.is_rx
     }
+
+
+def test_realtime_report_end_of_run(tmp_path: Path) -> None:
+    """A nominal realtime run: each controller's report says it was running at the plant's
+    last SYNC, and it is not reported as stopped by a fault."""
+    from hil.daemons.threads import run_threads
+
+    scn = config.with_overrides(
+        config.with_duration(config.load_file("seed_circle"), 1.0),
+        {"timing.control_rate_hz": 200.0, "timing.plant_substeps": 5},
+    )
+    reports = run_threads(scn, "realtime", tmp_path, controller_opts={"rt_priority": None})
+    for name in ("r1", "r2"):
+        e = reports[name]["end_of_run"]
+        assert e is not None and e["state_at_last_sync"] == "RUN", e
+        assert e["stopped_by"] in (None, "run_end") and e["last_sync_t_s"] > 0.0
+        on_disk = json.loads((tmp_path / f"{name}.json").read_text())["end_of_run"]
+        assert on_disk == json.loads(json.dumps(e))
