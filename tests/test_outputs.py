@@ -315,8 +315,10 @@ def test_angles_title_wrap_and_sign(figs: tuple[dict[str, Any], Telemetry, Any])
     top, castor = figures["angles"].axes[:2]
     assert "counter-clockwise positive" in top.get_title()
     for ln in castor.get_lines():
-        y = ln.get_ydata()
+        y = np.asarray(ln.get_ydata(), dtype=float)
         assert np.all(np.abs(y[np.isfinite(y)]) <= math.pi + 1e-12)
+        d = np.abs(np.diff(y))
+        assert not np.any(d[np.isfinite(d)] > math.pi)  # no line drawn across a wrap
 
 
 def test_plot_redraws_every_figure(tmp_path: Path, cut_run: tuple[Path, Any]) -> None:

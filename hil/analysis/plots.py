@@ -62,6 +62,14 @@ def robust_limits(*series: np.ndarray, pad: float = 0.15) -> tuple[float, float]
     return lo - pad * span, hi + pad * span
 
 
+def wrapped(a: np.ndarray) -> np.ndarray:
+    """Angles wrapped to (−π, π], NaN at each wrap so a line does not jump across the axes."""
+    w = np.asarray(wrap(a), dtype=float).copy()
+    if w.size > 1:
+        w[1:][np.abs(np.diff(w)) > math.pi] = math.nan
+    return w
+
+
 def sensor_reading(tel: Telemetry, i: int) -> tuple[np.ndarray, np.ndarray]:
     """Robot ``i``'s force-sensor reading in its own frame (N; x forward, y left).
 
@@ -158,7 +166,7 @@ def plot_run(
     axs = fig.subplots(2, 1, sharex=True)
     for i in range(1, n + 1):
         axs[0].plot(t, tel.robot_col(i, "theta_rad"), label=f"θ{i}")
-        axs[1].plot(t, wrap(tel.robot_col(i, "castor_rad")), label=f"castor {i}")
+        axs[1].plot(t, wrapped(tel.robot_col(i, "castor_rad")), label=f"castor {i}")
     axs[0].set_ylabel("heading θ (rad)")
     axs[1].set_ylabel("castor angle (rad),\nwrapped to (−π, π]")
     axs[1].set_ylim(-math.pi * 1.05, math.pi * 1.05)
