@@ -170,8 +170,29 @@ def test_unwritable_out_is_one_line_exit_2(tmp_path: Path, kind: str) -> None:
     one_line_exit_2(p, f"--out {bad}")
     if kind == "file":
         assert bad.read_text() == "keep me"  # nothing already there is lost
-    p = cli("plant", "seed_circle", "--out", str(bad))
-    one_line_exit_2(p, f"--out {bad}")
+
+
+def test_unwritable_out_of_every_command(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "a-file"
+    bad.write_text("keep me")
+    (tmp_path / "telemetry.csv").write_text(
+        ",".join(columns(2)) + "\n" + ",".join(["0"] * len(columns(2))) + "\n"
+    )
+    (tmp_path / "scenario.yaml").write_text("extends: seed_circle\n")
+    for argv in (
+        ["plant", "seed_circle"],
+        ["controller", "seed_circle", "--robot", "1"],
+        ["launch", "seed_circle", "--remote-server"],
+        ["compare"],
+        ["gain-sweep", "mu"],
+        ["plot", str(tmp_path)],
+    ):
+        assert main([*argv, "--out", str(bad)]) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"--out {bad}: exists and is not a directory" in err[0], argv
+    assert bad.read_text() == "keep me"
 
 
 # ------------------------------------------------------------------ §1 partial runs

@@ -8,7 +8,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from hil.cli.common import EXIT_VERDICT, positive_float, positive_int
+from hil.cli.common import EXIT_VERDICT, output_dir, positive_float, positive_int
 
 #: the table's rows: (metric key, label, scale, unit)
 ROWS = (
@@ -68,7 +68,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     bad = [p for p in pushes if p not in PUSHES]
     if bad or not pushes:
         raise HilError(f"--pushes {args.pushes!r}: each must be one of {', '.join(PUSHES)}")
-    out = args.out if args.out is not None else Path("out") / f"compare_{scn.name}"
+    out = output_dir(args.out if args.out is not None else Path("out") / f"compare_{scn.name}")
     try:
         cases_of(args.scenario, pushes, args.duration)  # bad input: one line, before any run
     except ValueError as e:

@@ -8,7 +8,13 @@ import math
 from pathlib import Path
 from typing import Any
 
-from hil.cli.common import EXIT_VERDICT, add_guard_option, positive_int, with_guard
+from hil.cli.common import (
+    EXIT_VERDICT,
+    add_guard_option,
+    output_dir,
+    positive_int,
+    with_guard,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -193,6 +199,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         from hil.errors import HilError
 
         raise HilError(f"--guard {guard}: the passivity guard acts on PVFC; use sweep 'pvfc'")
+    output_dir(args.out)  # before the sweep: an unwritable --out is one line, exit 2
     with progress_bar(enabled=not args.json, label=f"gain sweep {args.sweep}") as prog:
         pts = run_sweep(args.sweep, args.points, workers=args.workers, progress=prog, guard=guard)
     path = plot_sweep(args.sweep, pts, args.out)
