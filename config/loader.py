@@ -52,7 +52,9 @@ def load_file(path: str | Path) -> Scenario:
     relative to the file, or a shipped name); its keys are merged over the
     base (mappings deep-merged, lists replaced; a mapping whose ``type`` or
     ``kind`` differs from the base's replaces it: ``field: {type: ellipse, …}``
-    over a circle does not inherit ``radius_m``).
+    over a circle does not inherit ``radius_m``). A file that extends another without a
+    ``name`` of its own is named after its file (``my_run.yaml`` → ``my_run``), never the
+    base's, so it does not write over the base's ``out/NAME``.
     """
     p = scenario_path(path)
     data = _read_mapping(p, seen=())
@@ -70,7 +72,16 @@ def _read_mapping(p: Path, seen: tuple[Path, ...]) -> dict[str, Any]:
         return data
     if not isinstance(base, str):
         raise ConfigError(str(p), [f"extends = {base!r}: must be a file name"])
-    bp = (p.parent / base) if (p.parent / base).exists() else scenario_path(base)
+    if (p.parent / base).exists():
+        bp = p.parent / base
+    elif (CONFIG_DIR / base).is_file():  # a shipped file named with its suffix
+        bp = CONFIG_DIR / base
+    else:
+        bp = scenario_path(base)
+    if "name" not in data:
+        # a file that extends another is its own scenario: its outputs (out/NAME) and titles
+        # must not be the base's
+        data["name"] = p.stem
     if bp.resolve() in seen or bp.resolve() == p.resolve():
         raise ConfigError(str(p), [f"extends = {base!r}: circular extends"])
     return _merge(_read_mapping(bp, (*seen, p.resolve())), data)
@@ -138,6 +149,21 @@ def with_overrides(scenario: Scenario, overrides: Mapping[str, Any]) -> Scenario
                 raise ConfigError("<overrides>", [f"{key}: unknown key"])
             node[last] = value
     return load_dict(_tuples_to_lists(data), source=f"{scenario.name} with overrides")
+
+
+def with_duration(scenario: Scenario, duration_s: float) -> Scenario:
+    """A copy of ``scenario`` that runs ``duration_s`` seconds.
+
+    Disturbances and faults that would start at or after the new end are left out (a short
+    smoke run of a scenario needs no YAML of its own); one that starts before the end and
+    lasts beyond it is kept and cut by the end of the run — the verdict then says which of
+    the judged windows the run reached (:func:`hil.analysis.metrics.summarize`).
+    """
+    keep_d = [d.model_dump(mode="python") for d in scenario.disturbances if d.start_s < duration_s]
+    keep_f = [f.model_dump(mode="python") for f in scenario.faults if f.start_s < duration_s]
+    return with_overrides(
+        scenario, {"duration_s": duration_s, "disturbances": keep_d, "faults": keep_f}
+    )
 
 
 def _tuples_to_lists(x: Any) -> Any:

@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import copy
 import errno
 import logging
 from collections.abc import Callable
@@ -25,6 +26,11 @@ import can
 from firmware_model.errors import NodeInitializationError, NodeOperationError
 
 log = logging.getLogger(__name__)
+
+#: Where a lockstep CAN log's simulated time starts: 2025-01-01T00:00:00Z (s since the Unix
+#: epoch). A fixed, documented start keeps reruns byte-identical and shows a real date in
+#: tools that print one; realtime logs carry the wall clock.
+LOG_EPOCH_S = 1735689600.0
 
 #: Acceptance mask of a standard (CAN 2.0A) identifier: all 11 bits must match.
 STANDARD_ID_MASK = 0x7FF
@@ -218,7 +224,9 @@ class BusPort:
                 continue
             self.frames_sent += 1
             if self.record is not None:
-                self.record(m)
+                sent = copy.copy(m)
+                sent.is_rx = False  # the log is this node's view: what it sends is Tx
+                self.record(sent)
 
     def recv(self, timeout: float) -> can.Message | None:
         """The next frame within ``timeout`` (s), or ``None``.
@@ -242,5 +250,8 @@ class BusPort:
         if msg is not None:
             self.frames_received += 1
             if self.record is not None:
+                if not msg.is_rx:  # a received frame is Rx whatever the interface said
+                    msg = copy.copy(msg)
+                    msg.is_rx = True
                 self.record(msg)
         return msg

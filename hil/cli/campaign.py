@@ -7,8 +7,14 @@ import os
 from pathlib import Path
 from typing import Any
 
-from firmware_model.reports import write_json
-from hil.cli.common import EXIT_VERDICT, positive_float, positive_int
+from hil.cli.common import (
+    EXIT_VERDICT,
+    add_json_option,
+    emit_json,
+    output_dir,
+    positive_float,
+    positive_int,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -51,14 +57,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         nargs="+",
         metavar="CLASS",
         default=None,
-        help="run only these fault classes (and 'nominal')",
-    )
-    p.add_argument(
-        "--json",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="also write every row to FILE as JSON",
+        help="run only these fault classes; the nominal (fault-free) runs are included only "
+        "when 'nominal' is one of them",
     )
     p.add_argument(
         "--out",
@@ -67,6 +67,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="DIR",
         help="where report.html goes (default out/NAME/campaign)",
     )
+    add_json_option(p, "every row")
     p.set_defaults(func=_cmd)
 
 
@@ -78,6 +79,8 @@ def _cmd(args: argparse.Namespace) -> int:
 
     scn = config.load_file(args.scenario)
     require_goals(scn)
+    # before the runs: an unwritable --out is one line, exit 2
+    out = output_dir(args.out if args.out is not None else Path("out") / scn.name / "campaign")
     if not args.fault_start < args.duration:
         raise HilInitializationError(
             f"--fault-start {args.fault_start} must be < --duration {args.duration}"
@@ -93,10 +96,9 @@ def _cmd(args: argparse.Namespace) -> int:
         cases = [c for c in cases if c.fault_class in args.only]
     rows = run_campaign(scn, cases, t_f=args.fault_start, duration_s=args.duration, jobs=args.jobs)
     config_misses = [str(m) for m in configuration_misses(scn)]
-    print_table(scn.name, rows, config_misses)
-    if args.json is not None:
-        write_json(args.json, rows)
-    write_report(args.out or Path("out") / scn.name / "campaign", scn.name, rows, config_misses)
+    if not emit_json(args, rows):
+        print_table(scn.name, rows, config_misses)
+    write_report(out, scn.name, rows, config_misses)
     return EXIT_VERDICT if failures(rows, config_misses) else 0
 
 
@@ -164,31 +166,32 @@ def _detections(r: dict[str, Any]) -> str:
     return "; ".join(parts) or "—"
 
 
-def print_table(
-    name: str, rows: list[dict[str, Any]], config_misses: list[str] | None = None
-) -> None:
-    import sys
+def campaign_table(name: str, rows: list[dict[str, Any]]) -> tuple[Any, dict[str, str]]:
+    """The campaign's rows as a rich table, and the columns left out as the same in every run.
 
-    from rich.console import Console
+    One header per cell; cells wrap (never cut). With two or more rows a column whose cells
+    are all equal tells no run apart: it is left out of the table and returned as
+    ``{header: value}`` for a note under it. ``case`` and ``verdict`` always stay.
+    """
     from rich.markup import escape
     from rich.table import Table
 
-    t = Table(title=f"fault campaign: {name}")
-    cols = (
-        ("case", "left"),
-        ("detected by (latency: cycles/ms)", "left"),
-        ("uncontrolled", "right"),
-        ("all drives safe", "right"),
-        ("excursion", "right"),
-        ("ΔE_kin", "right"),
-        ("max |τ|", "right"),
-        ("wheel work", "right"),
-        ("E after stop", "right"),
-        ("frames rec/sent", "right"),
-        ("verdict", "left"),
-    )
-    for col, just in cols:
-        t.add_column(col, justify=just, overflow="fold")  # type: ignore[arg-type]
+    cols: list[tuple[str, str, list[str]]] = [
+        (h, j, [])
+        for h, j in (
+            ("case", "left"),
+            ("detected by (latency: cycles/ms)", "left"),
+            ("uncontrolled", "right"),
+            ("all drives safe", "right"),
+            ("excursion", "right"),
+            ("ΔE_kin", "right"),
+            ("max |τ|", "right"),
+            ("wheel work", "right"),
+            ("E after stop", "right"),
+            ("frames rec/sent", "right"),
+            ("verdict", "left"),
+        )
+    ]
     for r in rows:
         T = r["T_s"]
         stop = r["time_to_safe_stop_s"]
@@ -197,7 +200,7 @@ def print_table(
         det = _detections(r)
         if to is not None:
             det += f" [timeout {to}c]"
-        t.add_row(
+        cells = (
             r["case"] + ("" if r["persistent"] or r["fault_class"] == "nominal" else " ~"),
             escape(det),
             f"{r['uncontrolled_s'] * 1e3:.0f} ms ({r['uncontrolled_cycles']}c)",
@@ -210,9 +213,35 @@ def print_table(
             f"{r['frames_recorded']}/{r['frames_sent']}",
             escape(r["verdict"]),
         )
+        for (_, _, cs), c in zip(cols, cells, strict=True):
+            cs.append(c)
+    always = {"case", "verdict"}
+    constant = {
+        h: cs[0] for h, _, cs in cols if len(rows) >= 2 and h not in always and len(set(cs)) == 1
+    }
+    kept = [c for c in cols if c[0] not in constant]
+    t = Table(title=f"fault campaign: {name}")
+    for h, just, _ in kept:
+        t.add_column(h, justify=just, overflow="fold")  # type: ignore[arg-type]
+    for j in range(len(rows)):
+        t.add_row(*(cs[j] for _, _, cs in kept))
+    return t, constant
+
+
+def print_table(
+    name: str, rows: list[dict[str, Any]], config_misses: list[str] | None = None
+) -> None:
+    import sys
+
+    from rich.console import Console
+
+    t, constant = campaign_table(name, rows)
     # a log file or pipe gets the full table, not one wrapped to 80 columns
     c = Console(width=None if sys.stdout.isatty() else 240)
     c.print(t)
+    if constant:
+        same = "; ".join(f"{h} {v}" for h, v in constant.items())
+        c.print(f"the same in every run (left out): {same}", highlight=False, markup=False)
     c.print(
         "~ intermittent fault: SG1 judged on the longest uncontrolled stretch (the onset of its "
         "decisive burst is not observable); persistent faults also from their onset. "

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import logging
 import sys
 import threading
@@ -27,10 +26,14 @@ from hil.cli.common import (
     EXIT_DAEMON_DIED,
     EXIT_USAGE,
     EXIT_VERDICT,
+    add_json_option,
     bus_channel,
     bus_channels_arg,
+    emit_json,
+    output_dir,
     positive_float,
     positive_int,
+    write_scenario,
 )
 
 
@@ -66,8 +69,10 @@ def _fraction(text: str) -> float:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="shipped scenario name or YAML path")
-    p.add_argument("--interface", default=None, help="python-can interface (or CAN_INTERFACE)")
-    p.add_argument("--channel", default=None, help="python-can channel (or CAN_CHANNEL)")
+    p.add_argument(
+        "-i", "--interface", default=None, help="python-can interface (or CAN_INTERFACE)"
+    )
+    p.add_argument("-c", "--channel", default=None, help="python-can channel (or CAN_CHANNEL)")
     p.add_argument(
         "--bus",
         type=bus_channel,
@@ -76,7 +81,9 @@ def _common(p: argparse.ArgumentParser) -> None:
         metavar="NAME=CHANNEL",
         help=BUS_HELP,
     )
-    p.add_argument("--bitrate", type=positive_int, default=None, help="bit/s (or CAN_BITRATE)")
+    p.add_argument(
+        "-b", "--bitrate", type=positive_int, default=None, help="bit/s (or CAN_BITRATE)"
+    )
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument(
         "--duration",
@@ -201,7 +208,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="passed to the controllers (plant silence that triggers a safe stop)",
     )
     p.add_argument("--plots", action="store_true", help="write the figures too")
-    p.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    add_json_option(p, "summary.json")
     p.set_defaults(func=_cmd_launch)
 
 
@@ -215,7 +222,7 @@ def _setup(args: argparse.Namespace) -> Any:
     )
     scn = config.load_file(args.scenario)
     if args.duration is not None:
-        scn = config.with_overrides(scn, {"duration_s": args.duration})
+        scn = config.with_duration(scn, args.duration)
     return scn
 
 
@@ -229,7 +236,7 @@ def _rt(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _out(args: argparse.Namespace, scn: Any) -> Path:
-    return args.out if args.out is not None else Path("out") / scn.name
+    return output_dir(args.out if args.out is not None else Path("out") / scn.name)
 
 
 def _bus(
@@ -429,6 +436,7 @@ def _cmd_launch(args: argparse.Namespace) -> int:
         print("pvfc-hil: error: the plant wrote no results", file=sys.stderr)
         return EXIT_DAEMON_DIED
     summary, tel = merge_run(scn, out)
+    write_scenario(scn, out)  # for ``pvfc-hil plot``
     summary["launch_wall_time_s"] = info["wall_time_s"]
     if "remote_realtime" in info:
         summary["remote_server_policy"] = info["remote_realtime"]
@@ -440,9 +448,10 @@ def _cmd_launch(args: argparse.Namespace) -> int:
     from hil.analysis.report import write_run_report
 
     write_run_report(out, summary, command=f"launch --mode {args.mode}")
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
+    if not emit_json(args, summary):
+        from hil.analysis.tables import print_summary
+
+        print_summary(summary)  # the same table as ``run``
         print(
             f"{scn.name}: {args.mode}, {summary.get('ticks')} ticks in "
             f"{info['wall_time_s']:.1f} s wall; verdict {summary.get('verdict')}; results in {out}"
