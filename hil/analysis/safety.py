@@ -259,3 +259,22 @@ def configuration_misses(scn: Scenario) -> list[Miss]:
 def goal_info(key: str) -> GoalInfo:
     """The :class:`GoalInfo` of scenario key ``key``."""
     return _BY_KEY[key]
+
+
+def worst_ratio(m: Measures, goals: SafetyGoals) -> float:
+    """The run's worst measure over its limit across SG1–SG4 (> 1: a goal missed).
+
+    SG1's measure is the one :func:`judge` uses (the longest uncontrolled stretch, and for
+    a persistent fault the onset to every drive safe); a NaN measure gives ``inf``. A
+    ranking of runs by how close they came to failing, not a verdict.
+    """
+    sg1 = m.uncontrolled_s
+    if m.persistent and m.onset_to_safe_s is not None:
+        sg1 = max(sg1, m.onset_to_safe_s)
+    pairs = (
+        (sg1 * 1e3, goal_limit(goals, "ftti_ms")),
+        (m.max_excursion_m, goal_limit(goals, "max_excursion_m")),
+        (m.energy_gain_J, goal_limit(goals, "max_energy_J")),
+        (m.max_torque_Nm, goal_limit(goals, "torque_limit_Nm")),
+    )
+    return max(v / lim if math.isfinite(v) else math.inf for v, lim in pairs)

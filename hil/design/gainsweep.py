@@ -46,8 +46,7 @@ firmware's fault reaction.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,6 +57,8 @@ import config
 from config import Scenario
 from controller import gains
 from firmware_model.params import orientation_task, path_field
+from hil.batch.engine import Run, run_batch
+from hil.batch.ids import run_id
 from hil.design.gaincheck import check_scenario
 
 SWEEPS = ("pvfc", "mu", "g")
@@ -392,6 +393,12 @@ def run_metrics(scn: Scenario, tel: Any) -> dict[str, Any]:
     }
 
 
+def _point_row(spec: PointSpec) -> dict[str, Any]:
+    """:func:`run_point` as a row of the batch engine (the point itself under ``point``)."""
+    p = run_point(spec)
+    return {"verdict": p.simulated, "point": p}
+
+
 def run_sweep(
     sweep: str,
     points: int = DEFAULT_POINTS,
@@ -399,24 +406,40 @@ def run_sweep(
     workers: int = 2,
     progress: Callable[[int, int], None] | None = None,
     guard: str | None = None,
+    engine: str | None = None,
+    scheduler: str | None = None,
 ) -> list[SweepPoint]:
-    """Run every point of ``sweep`` (``workers`` ≤ 2 processes; 1 runs in-process)."""
+    """Run every point of ``sweep`` through the batch engine (``workers``; 1 runs in-process).
+
+    ``engine``: ``dask`` (default with ``workers`` > 1: an embedded cluster, or the one at
+    ``scheduler``), ``process`` or ``inline``.
+    """
     todo = specs(sweep, points, guard)
-    out: list[SweepPoint] = []
-    results: Iterable[SweepPoint]
-    if workers <= 1:
-        results = map(run_point, todo)
-        for p in results:
-            out.append(p)
-            if progress:
-                progress(len(out), len(todo))
-        return out
-    with ProcessPoolExecutor(max_workers=min(workers, 2)) as ex:
-        for p in ex.map(run_point, todo):
-            out.append(p)
-            if progress:
-                progress(len(out), len(todo))
-    return out
+    if engine is None:
+        engine = "inline" if workers <= 1 and scheduler is None else "dask"
+    runs = [
+        Run(
+            run_id("gain-sweep", {"base": s.base, "overrides": s.overrides}, [], 0, cell=s.cell,
+                   position=s.position, sweep=s.sweep),
+            f"{s.sweep} {s.cell} {s.position:.2f}",
+            0,
+            (s,),
+        )
+        for s in todo
+    ]  # fmt: skip
+    rows = run_batch(
+        _point_row,
+        runs,
+        batch="gain-sweep",
+        engine=engine,
+        scheduler=scheduler,
+        workers=max(1, workers),
+        runs_per_task=1,
+        failed=lambda r: False,
+        score=lambda r: math.nan,
+        on_done=progress,
+    )
+    return [r["point"] for r in rows]
 
 
 # ------------------------------------------------------------------- the figure

@@ -8,7 +8,7 @@ reckoning). Every run is a lockstep run judged by the scenario's own metrics; th
 reports the true contour RMS after the approach, the internal-force RMS, the RMS
 disagreement of the robots' object estimates and the verdict.
 
-Runs go to a :class:`~concurrent.futures.ProcessPoolExecutor`, as the fault campaign's.
+Runs go through the batch engine (:mod:`hil.batch.engine`), as the fault campaign's.
 A class is an override builder: more classes (the plant's calibration errors, a force
 sensor bias) are one entry each.
 """
@@ -18,13 +18,15 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
 import config
 from config import Scenario
 from config.schema import PoseSensorCfg
+from hil.batch.engine import Run, run_batch
+from hil.batch.ids import run_id
+from hil.batch.results import ResultsTable
 from hil.run.lockstep import RunOptions, run_lockstep
 
 Overrides = dict[str, Any]
@@ -172,13 +174,38 @@ def run_table(
     *,
     duration_s: float | None = None,
     jobs: int | None = None,
+    engine: str | None = None,
+    scheduler: str | None = None,
+    results: ResultsTable | None = None,
+    progress: bool = False,
 ) -> list[dict[str, Any]]:
-    """Every case of :func:`cases` (or ``selected``), ``jobs`` processes at once."""
+    """Every case of :func:`cases` (or ``selected``) through the batch engine.
+
+    ``engine``: ``dask`` (default; an embedded cluster of ``jobs`` workers, or the one at
+    ``scheduler``), ``process`` or ``inline`` (the default when ``jobs`` is 1).
+    """
     todo = cases(scn) if selected is None else selected
     data = scn.model_dump(mode="python")
     jobs = jobs or os.cpu_count() or 1
-    if jobs == 1:
-        return [run_case(data, c, duration_s) for c in todo]
-    with ProcessPoolExecutor(max_workers=jobs) as ex:
-        futures = [ex.submit(run_case, data, c, duration_s) for c in todo]
-        return [f.result() for f in futures]
+    if engine is None:
+        engine = "inline" if jobs == 1 and scheduler is None else "dask"
+    runs = []
+    for c in todo:
+        resolved = case_scenario(scn, c, duration_s)
+        rid = run_id("robustness", resolved.model_dump(mode="json"), [], resolved.seed)
+        label = f"{c.error_class} {c.label} {'pose' if c.with_pose else 'dead reckoning'}"
+        runs.append(Run(rid, label, resolved.seed, (data, c, duration_s)))
+    rows = run_batch(
+        run_case,
+        runs,
+        batch="robustness",
+        engine=engine,
+        scheduler=scheduler,
+        workers=jobs,
+        results=results,
+        progress=progress,
+        score=lambda r: math.nan,
+    )
+    for r in rows:
+        r.pop("run_id", None)
+    return rows

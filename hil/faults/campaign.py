@@ -17,8 +17,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import config
@@ -26,7 +25,10 @@ from config import Scenario
 from dbc import NodeState, SupervisorCommand
 from dbc import load_file as load_dbc
 from firmware_model.params import path_field
-from hil.analysis.safety import Measures, judge, require_goals
+from hil.analysis.safety import Measures, judge, require_goals, worst_ratio
+from hil.batch.engine import Run, run_batch
+from hil.batch.ids import run_id
+from hil.batch.results import ResultsTable
 from hil.faults.injector import FaultInjector
 from hil.run.lockstep import RunOptions, run_lockstep
 
@@ -403,10 +405,9 @@ def path_distance(scn: Scenario) -> Callable[[float, float], float]:
     return lambda x, y: abs(path.radial_error(x, y))
 
 
-def run_case(scn_data: dict[str, Any], case: Case, t_f: float, duration_s: float) -> dict[str, Any]:
-    """Run one case; returns a JSON-serialisable row of the campaign table."""
-    base = config.load_dict(scn_data, source="campaign")
-    scn = config.with_overrides(
+def case_scenario(base: Scenario, case: Case, duration_s: float) -> Scenario:
+    """The resolved scenario of a case: its faults and seed, no push, ``duration_s`` long."""
+    return config.with_overrides(
         base,
         {
             "duration_s": duration_s,
@@ -415,6 +416,31 @@ def run_case(scn_data: dict[str, Any], case: Case, t_f: float, duration_s: float
             "seed": base.seed + case.seed_offset,
         },
     )
+
+
+def run_case(scn_data: dict[str, Any], case: Case, t_f: float, duration_s: float) -> dict[str, Any]:
+    """Run one case; returns a JSON-serialisable row of the campaign table."""
+    base = config.load_dict(scn_data, source="campaign")
+    return judged_run(case_scenario(base, case, duration_s), case, t_f)
+
+
+def judged_run(
+    scn: Scenario, case: Case, t_f: float, options: RunOptions | None = None
+) -> dict[str, Any]:
+    """Run a resolved scenario (its ``faults`` are the case's) and judge it as the campaign does.
+
+    Parameters
+    ----------
+    scn
+        The scenario as it runs (faults, seed and duration resolved).
+    case
+        What the run is (class, severity, persistence, the expected stream timeout).
+    t_f
+        The fault onset: the probe measures from here.
+    options
+        Where to write the run's files (``out_dir``, ``log_name``, ``plots``, ``progress``);
+        the codec, bus wrapper and tick hook are the judge's own.
+    """
     goals = require_goals(scn)
     codec = load_dbc()
     inj = FaultInjector(scn, codec)
@@ -435,9 +461,12 @@ def run_case(scn_data: dict[str, Any], case: Case, t_f: float, duration_s: float
             armed[0] = True
         probe.on_tick(k, nodes, plant)
 
+    opts = options or RunOptions(plots=False)
     res = run_lockstep(
         scn,
-        RunOptions(codec=codec, bus_wrapper=inj.bus_wrapper, on_tick=hook, stop_on_unstable=False),
+        replace(
+            opts, codec=codec, bus_wrapper=inj.bus_wrapper, on_tick=hook, stop_on_unstable=False
+        ),
     )
     s = res.summary
     plant = res.plant
@@ -498,6 +527,7 @@ def run_case(scn_data: dict[str, Any], case: Case, t_f: float, duration_s: float
     misses = judge(m, goals)
     row["goals_missed"] = [str(x) for x in misses]
     row["goals_missed_ids"] = sorted({x.goal for x in misses})
+    row["worst_goal_ratio"] = worst_ratio(m, goals)
     row["verdict"] = _verdict(row)
     return row
 
@@ -536,6 +566,21 @@ def _verdict(r: dict[str, Any]) -> str:
     return "degraded"
 
 
+def case_run(scn: Scenario, case: Case, t_f: float, duration_s: float) -> Run:
+    """A case as a run of the batch engine (its id: the resolved scenario, faults, seed)."""
+    resolved = case_scenario(scn, case, duration_s)
+    rid = run_id(
+        "campaign",
+        resolved.model_dump(mode="json"),
+        list(case.faults),
+        resolved.seed,
+        t_f=t_f,
+        case=case.name,
+        stream_timeout_ticks=case.stream_timeout_ticks,
+    )
+    return Run(rid, case.name, resolved.seed, (scn.model_dump(mode="python"), case, t_f, duration_s))
+
+
 def run_campaign(
     scn: Scenario,
     cases: list[Case] | None = None,
@@ -543,8 +588,16 @@ def run_campaign(
     t_f: float = 6.0,
     duration_s: float = 9.0,
     jobs: int | None = None,
+    engine: str | None = None,
+    scheduler: str | None = None,
+    results: ResultsTable | None = None,
+    progress: bool = False,
 ) -> list[dict[str, Any]]:
-    """Run every case (the default matrix plus 5 nominal runs), ``jobs`` processes at once.
+    """Run every case (the default matrix plus 5 nominal runs) through the batch engine.
+
+    ``engine`` is ``dask`` (default; an embedded cluster of ``jobs`` workers, or the one at
+    ``scheduler``), ``process`` or ``inline`` (the default when ``jobs`` is 1). Finished
+    runs are appended to ``results``; those already there are not run again.
 
     Raises
     ------
@@ -554,10 +607,20 @@ def run_campaign(
     require_goals(scn)
     if cases is None:
         cases = default_matrix(scn, t_f) + nominal_cases()
-    data = scn.model_dump(mode="python")
     jobs = jobs or os.cpu_count() or 1
-    if jobs == 1:
-        return [run_case(data, c, t_f, duration_s) for c in cases]
-    with ProcessPoolExecutor(max_workers=jobs) as ex:
-        futures = [ex.submit(run_case, data, c, t_f, duration_s) for c in cases]
-        return [f.result() for f in futures]
+    if engine is None:
+        engine = "inline" if jobs == 1 and scheduler is None else "dask"
+    runs = [case_run(scn, c, t_f, duration_s) for c in cases]
+    rows = run_batch(
+        run_case,
+        runs,
+        batch="campaign",
+        engine=engine,
+        scheduler=scheduler,
+        workers=jobs,
+        results=results,
+        progress=progress,
+    )
+    for r in rows:
+        r.pop("run_id", None)
+    return rows
