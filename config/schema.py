@@ -14,6 +14,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from config.faults import Fault
+from config.uncertainty import Uncertainty
 
 #: Relative tolerance for "sums to 1" and "centroid at the centre of mass".
 SUM_TOL = 1e-6
@@ -700,6 +701,8 @@ class Scenario(_Model):
     faults: list[Fault] = []
     #: the CAN buses and their robots, in logical-channel order (absent: one bus, every robot)
     buses: Annotated[list[BusCfg], Field(min_length=1, max_length=8)] | None = None
+    #: what a Monte Carlo batch samples (``pvfc-hil montecarlo``); ignored by a single run
+    uncertainty: Uncertainty | None = None
 
     @property
     def n_robots(self) -> int:
@@ -820,7 +823,35 @@ class Scenario(_Model):
                     f"{self.duration_s}"
                 )
         self._check_buses()
+        self._check_uncertainty()
         return self
+
+    def _check_uncertainty(self) -> None:
+        """Robot indices within the team, fault windows within the run."""
+        u = self.uncertainty
+        if u is None:
+            return
+        n = self.n_robots
+        for j, p in enumerate(u.parameters):
+            parts = p.key.split(".")
+            if parts[0] == "robots" and parts[1] != "*" and not int(parts[1]) < n:
+                raise ValueError(
+                    f"uncertainty.parameters[{j}].key = {p.key!r}: robot index {parts[1]} "
+                    f"outside 0..{n - 1} (robots has {n} entries)"
+                )
+        f = u.faults
+        if f is None:
+            return
+        for r in f.robots:
+            if r > n:
+                raise ValueError(
+                    f"uncertainty.faults.robots names robot {r} but the scenario has robots 1..{n}"
+                )
+        if not f.start_s[1] < self.duration_s:
+            raise ValueError(
+                f"uncertainty.faults.start_s = {f.start_s}: the latest onset must be < "
+                f"duration_s = {self.duration_s}"
+            )
 
     def _check_buses(self) -> None:
         """Every robot on exactly one bus, bus names unique."""

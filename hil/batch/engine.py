@@ -87,9 +87,7 @@ def check_scheduler(address: str) -> str:
 
 
 @contextmanager
-def dask_client(
-    scheduler: str | None = None, workers: int | None = None
-) -> Iterator[Any]:
+def dask_client(scheduler: str | None = None, workers: int | None = None) -> Iterator[Any]:
     """A :class:`distributed.Client`: to ``scheduler`` (or ``DASK_SCHEDULER_ADDRESS``), else
     to an embedded ``LocalCluster`` of ``workers`` single-threaded processes (default: one
     per core), closed on exit."""

@@ -124,7 +124,9 @@ def read_rows(path: str | Path) -> list[dict[str, Any]]:
         raise HilInitializationError(f"results {p}: cannot read it ({e.strerror or e})") from None
     except Exception as e:  # pyarrow's ArrowInvalid and kin: not a Parquet file
         first = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise HilInitializationError(f"results {p}: not a Parquet results table ({first})") from None
+        raise HilInitializationError(
+            f"results {p}: not a Parquet results table ({first})"
+        ) from None
     missing = [c for c in REQUIRED if c not in table.column_names]
     if missing:
         raise HilInitializationError(

@@ -4,11 +4,18 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
 from firmware_model.reports import write_json
-from hil.cli.common import EXIT_VERDICT, positive_float, positive_int
+from hil.cli.common import (
+    EXIT_VERDICT,
+    add_batch_options,
+    batch_engine,
+    positive_float,
+    positive_int,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,7 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--jobs",
         type=positive_int,
         default=os.cpu_count() or 1,
-        help="parallel processes (default: all cores)",
+        help="workers (default: all cores)",
     )
     p.add_argument(
         "--fault-start",
@@ -60,6 +67,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="also write every row to FILE as JSON",
     )
+    add_batch_options(p)
     p.set_defaults(func=_cmd)
 
 
@@ -84,7 +92,20 @@ def _cmd(args: argparse.Namespace) -> int:
                 f"--only {' '.join(bad)}: unknown fault class (known: {', '.join(sorted(known))})"
             )
         cases = [c for c in cases if c.fault_class in args.only]
-    rows = run_campaign(scn, cases, t_f=args.fault_start, duration_s=args.duration, jobs=args.jobs)
+    from hil.batch.results import ResultsTable
+
+    results = ResultsTable(args.results) if args.results is not None else None
+    rows = run_campaign(
+        scn,
+        cases,
+        t_f=args.fault_start,
+        duration_s=args.duration,
+        jobs=args.jobs,
+        engine=batch_engine(args, args.jobs),
+        scheduler=args.scheduler,
+        results=results,
+        progress=sys.stderr.isatty(),
+    )
     config_misses = [str(m) for m in configuration_misses(scn)]
     print_table(scn.name, rows, config_misses)
     if args.json is not None:

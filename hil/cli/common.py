@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 # a daemon died (3), or lost its CAN interface mid-run (4): defined with the launcher
@@ -88,3 +89,45 @@ def with_guard(scn: Any, mode: str | None) -> Any:
     import config
 
     return config.with_overrides(scn, {"controller.guard.mode": mode})
+
+
+#: ``--engine`` choices: where a batch of runs goes (:mod:`hil.batch.engine`)
+ENGINES = ("dask", "process", "inline")
+
+
+def add_batch_options(p: argparse.ArgumentParser, *, results: bool = True) -> None:
+    """``--engine``, ``--scheduler`` (and ``--results``): where a batch runs, where it is kept."""
+    p.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default=None,
+        help="dask (default: an embedded LocalCluster of --jobs workers, or the cluster at "
+        "--scheduler), process (a process pool on this machine) or inline (this process; "
+        "the default with --jobs 1)",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="tcp://HOST:PORT",
+        help="an existing Dask scheduler (default: $DASK_SCHEDULER_ADDRESS, else embedded)",
+    )
+    if results:
+        p.add_argument(
+            "--results",
+            type=Path,
+            default=None,
+            metavar="FILE",
+            help="Parquet results table: every finished run is appended, runs already in it "
+            "are not run again (resume)",
+        )
+
+
+def batch_engine(args: argparse.Namespace, jobs: int) -> str:
+    """The engine a batch command runs on: ``--engine``, else dask (inline for one job)."""
+    import os
+
+    if args.engine is not None:
+        return str(args.engine)
+    if args.scheduler is None and not os.environ.get("DASK_SCHEDULER_ADDRESS") and jobs == 1:
+        return "inline"
+    return "dask"

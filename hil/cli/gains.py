@@ -8,7 +8,14 @@ import math
 from pathlib import Path
 from typing import Any
 
-from hil.cli.common import EXIT_VERDICT, add_guard_option, positive_int, with_guard
+from hil.cli.common import (
+    EXIT_VERDICT,
+    add_batch_options,
+    add_guard_option,
+    batch_engine,
+    positive_int,
+    with_guard,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -50,10 +57,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--workers",
         type=positive_int,
         default=2,
-        choices=(1, 2),
-        help="simulation processes (default 2)",
+        help="simulation workers (default 2)",
     )
     s.add_argument("--json", action="store_true", help="print the points as JSON")
+    add_batch_options(s, results=False)
     add_guard_option(s)
     s.set_defaults(func=_cmd_sweep)
 
@@ -194,7 +201,15 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
         raise HilError(f"--guard {guard}: the passivity guard acts on PVFC; use sweep 'pvfc'")
     with progress_bar(enabled=not args.json, label=f"gain sweep {args.sweep}") as prog:
-        pts = run_sweep(args.sweep, args.points, workers=args.workers, progress=prog, guard=guard)
+        pts = run_sweep(
+            args.sweep,
+            args.points,
+            workers=args.workers,
+            progress=prog,
+            guard=guard,
+            engine=batch_engine(args, args.workers),
+            scheduler=args.scheduler,
+        )
     path = plot_sweep(args.sweep, pts, args.out)
     if guard is not None and not args.json:
         _print_guard_table(pts)

@@ -9,7 +9,13 @@ from pathlib import Path
 from typing import Any
 
 from firmware_model.reports import write_json
-from hil.cli.common import EXIT_VERDICT, positive_float, positive_int
+from hil.cli.common import (
+    EXIT_VERDICT,
+    add_batch_options,
+    batch_engine,
+    positive_float,
+    positive_int,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -39,6 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write rows as JSON")
     p.add_argument("--fail-on-unstable", action="store_true", help="exit 1 if a run is unstable")
+    add_batch_options(p)
     p.set_defaults(func=_cmd)
 
 
@@ -61,7 +68,19 @@ def _cmd(args: argparse.Namespace) -> int:
         raise HilInitializationError(
             f"--duration {args.duration} must be > metrics.approach_s = {scn.metrics.approach_s}"
         )
-    rows = run_table(scn, todo, duration_s=args.duration, jobs=args.jobs)
+    from hil.batch.results import ResultsTable
+
+    results = ResultsTable(args.results) if args.results is not None else None
+    rows = run_table(
+        scn,
+        todo,
+        duration_s=args.duration,
+        jobs=args.jobs,
+        engine=batch_engine(args, args.jobs),
+        scheduler=args.scheduler,
+        results=results,
+        progress=sys.stderr.isatty(),
+    )
     print_table(scn.name, rows)
     if args.json is not None:
         write_json(args.json, rows)

@@ -427,6 +427,13 @@ def run_case(scn_data: dict[str, Any], case: Case, t_f: float, duration_s: float
 def judged_run(
     scn: Scenario, case: Case, t_f: float, options: RunOptions | None = None
 ) -> dict[str, Any]:
+    """Run a resolved scenario and judge it as the campaign does (:func:`judged_result`)."""
+    return judged_result(scn, case, t_f, options)[0]
+
+
+def judged_result(
+    scn: Scenario, case: Case, t_f: float, options: RunOptions | None = None
+) -> tuple[dict[str, Any], Any]:
     """Run a resolved scenario (its ``faults`` are the case's) and judge it as the campaign does.
 
     Parameters
@@ -529,7 +536,7 @@ def judged_run(
     row["goals_missed_ids"] = sorted({x.goal for x in misses})
     row["worst_goal_ratio"] = worst_ratio(m, goals)
     row["verdict"] = _verdict(row)
-    return row
+    return row, res
 
 
 def _verdict(r: dict[str, Any]) -> str:
@@ -578,7 +585,8 @@ def case_run(scn: Scenario, case: Case, t_f: float, duration_s: float) -> Run:
         case=case.name,
         stream_timeout_ticks=case.stream_timeout_ticks,
     )
-    return Run(rid, case.name, resolved.seed, (scn.model_dump(mode="python"), case, t_f, duration_s))
+    args = (scn.model_dump(mode="python"), case, t_f, duration_s)
+    return Run(rid, case.name, resolved.seed, args)
 
 
 def run_campaign(
