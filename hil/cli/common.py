@@ -38,6 +38,17 @@ def positive_float(text: str) -> float:
     return v
 
 
+def non_negative_float(text: str) -> float:
+    """argparse type: a finite number ≥ 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"{v} must be a finite number >= 0")
+    return v
+
+
 def bus_channel(text: str) -> tuple[str, str]:
     """argparse type: ``NAME=CHANNEL`` (``--bus``), a scenario bus and its python-can channel."""
     name, eq, channel = text.partition("=")

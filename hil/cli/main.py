@@ -30,6 +30,7 @@ COMMAND_MODULES = (
     "hil.cli.campaign",
     "hil.cli.robustness",
     "hil.cli.compare",
+    "hil.cli.montecarlo",
 )
 
 

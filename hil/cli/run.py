@@ -13,6 +13,7 @@ from hil.cli.common import (
     add_guard_option,
     bus_channel,
     bus_channels_arg,
+    non_negative_float,
     positive_int,
     with_guard,
 )
@@ -61,6 +62,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="skip the ideal continuous-time loop computed for comparison",
     )
+    p.add_argument(
+        "--judge",
+        action="store_true",
+        help="judge the run as the fault campaign does (the scenario's safety_goals, from "
+        "--fault-onset): prints the verdict, writes verdict.json, exit 1 when UNSAFE or a "
+        "false trip (how a Monte Carlo reproducer is replayed)",
+    )
+    p.add_argument(
+        "--fault-onset",
+        type=non_negative_float,
+        default=None,
+        metavar="S",
+        help="with --judge: where the judge starts measuring (default: the earliest fault's "
+        "start_s)",
+    )
     add_guard_option(p)
     p.set_defaults(func=_cmd_run)
 
@@ -82,6 +98,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     bus_map = bus_channels_arg(args.bus)
     # a bus without a channel is an error before the progress bar starts
     run_channels(scn, RunOptions(interface=args.interface, channel=args.channel, channels=bus_map))
+    if args.judge:
+        return _judged(args, scn, out, bus_map)
     with progress_bar(enabled=not args.no_progress and not args.json, label=scn.name) as prog:
         res = run_lockstep(
             scn,
@@ -120,3 +138,47 @@ def _cmd_run(args: argparse.Namespace) -> int:
     else:
         print_summary(res.summary, res.files)
     return 0 if res.summary["verdict"] == "converged" else EXIT_VERDICT
+
+
+def _judged(args: argparse.Namespace, scn: object, out: Path, bus_map: dict[str, str]) -> int:
+    """``run --judge``: the campaign's judge of this one run (a reproducer's replay)."""
+    from typing import Any, cast
+
+    from hil.analysis.tables import progress_bar
+    from hil.errors import HilInitializationError
+    from hil.faults.montecarlo import failed, judge_scenario, signature
+    from hil.run.lockstep import RunOptions
+
+    s = cast(Any, scn)
+    if args.fault_onset is not None:
+        t_f = args.fault_onset
+    elif s.faults:
+        t_f = min(f.start_s for f in s.faults)
+    else:
+        raise HilInitializationError("--judge without faults needs --fault-onset S")
+    if not t_f < s.duration_s:
+        raise HilInitializationError(
+            f"--fault-onset {t_f} must be < duration_s = {s.duration_s}"
+        )
+    with progress_bar(enabled=not args.no_progress and not args.json, label=s.name) as prog:
+        row = judge_scenario(
+            s,
+            t_f,
+            RunOptions(
+                out_dir=out,
+                interface=args.interface,
+                channel=args.channel,
+                channels=bus_map,
+                log_name=f"can.{args.log_format}",
+                telemetry_every=args.telemetry_every,
+                plots=not args.no_plots,
+                progress=prog,
+            ),
+        )
+    row["signature"] = list(signature(row))
+    write_json(out / "verdict.json", row)
+    if args.json:
+        print(json.dumps(row, indent=2, default=str))
+    else:
+        print(f"{s.name}: {row['verdict']}  (run verdict {row['run_verdict']}; {out})")
+    return EXIT_VERDICT if failed(row) else 0

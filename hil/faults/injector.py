@@ -200,6 +200,6 @@ def parse_fault(text: str) -> dict[str, Any]:
         parts = value.split("+")
         vals = [yaml.safe_load(v) for v in parts]
         out[key.strip()] = (
-            vals if len(parts) > 1 or key.strip() in ("frames", "bias_N") else vals[0]
+            vals if len(parts) > 1 or key.strip() in ("frames", "bias_N", "robots") else vals[0]
         )
     return out
