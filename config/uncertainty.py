@@ -86,9 +86,9 @@ def key_bounds(key: str) -> tuple[float, float]:
     lo, hi = -math.inf, math.inf
     for m in model.model_fields[parts[-1]].metadata:
         if isinstance(m, at.Ge | at.Gt):
-            lo = float(m.ge if isinstance(m, at.Ge) else m.gt)
+            lo = float(m.ge if isinstance(m, at.Ge) else m.gt)  # type: ignore[arg-type]
         elif isinstance(m, at.Le | at.Lt):
-            hi = float(m.le if isinstance(m, at.Le) else m.lt)
+            hi = float(m.le if isinstance(m, at.Le) else m.lt)  # type: ignore[arg-type]
     return lo, hi
 
 

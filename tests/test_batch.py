@@ -50,9 +50,20 @@ def _short(tmp: Path, base: str = "montecarlo_short", **extra: str) -> Path:
     return p
 
 
-def _comparable(row: dict) -> dict:
-    """What must agree between engines: the verdict, every measure, the scenario's metrics."""
-    return {k: v for k, v in row.items() if k not in ("run_id",)}
+def _comparable(row: dict) -> dict[str, str]:
+    """What must agree between engines: the verdict, every measure, the scenario's metrics
+    (each value as exact JSON: floats to the last digit, NaN equal to NaN)."""
+    return {k: json.dumps(v, sort_keys=True, default=str) for k, v in row.items() if k != "run_id"}
+
+
+def _differences(a: list[dict], b: list[dict]) -> list[str]:
+    out = []
+    for j, (x, y) in enumerate(zip(a, b, strict=True)):
+        cx, cy = _comparable(x), _comparable(y)
+        out += [
+            f"run {j} {k}: {cx[k][:120]} != {cy.get(k, '')[:120]}" for k in cx if cx[k] != cy.get(k)
+        ]
+    return out
 
 
 # ------------------------------------------------------------------ ids and seeds
@@ -290,11 +301,9 @@ def test_a_real_cluster_the_embedded_one_and_one_process_agree_and_resume(
     finally:
         cluster.stop()
     local = run_montecarlo(scn, N_RUNS, seed=11, engine="dask", workers=2)
-    ref = [_comparable(r) for r in inline]
-    assert [_comparable(r) for r in local] == ref
-    assert [_comparable({**r, "run_id": None}) for r in on_cluster] == [
-        {**r, "run_id": None} for r in ref
-    ]
+    assert len(local) == len(on_cluster) == N_RUNS
+    assert _differences(inline, local) == []
+    assert _differences(inline, on_cluster) == []
     verdicts = {r["verdict"].split(":")[0] for r in inline}
     assert len(verdicts) >= 2, verdicts  # the comparison covers more than one outcome
 

@@ -163,9 +163,9 @@ def draw(scn: Scenario, batch_seed: int, j: int, seed: int) -> Sample:
         for _ in range(int(rng.integers(f.count[0], f.count[1] + 1))):
             kind = str(f.kinds[int(rng.integers(len(f.kinds)))])
             robot = int(robots[int(rng.integers(len(robots)))])
-            start = _round(rng.uniform(*f.start_s))
-            dur = _round(rng.uniform(*f.duration_s))
-            sev = _round(rng.uniform(*f.severity)) if CLASSES[kind][0] else 1.0
+            start = _round(rng.uniform(f.start_s[0], f.start_s[1]))
+            dur = _round(rng.uniform(f.duration_s[0], f.duration_s[1]))
+            sev = _round(rng.uniform(f.severity[0], f.severity[1])) if CLASSES[kind][0] else 1.0
             faults.append(Draw(kind, robot, start, dur, sev))
     return Sample(j, seed, tuple(faults), tuple(params))
 

@@ -98,7 +98,7 @@ def shrink(
         bad = lo if shrink_to_lo else hi
         for _ in range(BISECT_STEPS):
             mid = float(f"{(good + bad) / 2:.9g}")
-            d = replace(out.minimal.faults[i], **{name: mid})
+            d = replace(out.minimal.faults[i], **{name: mid})  # type: ignore[arg-type]
             if d.kind == "crash" and name == "start_s" and mid + d.duration_s > run_s:
                 bad = mid
                 continue
