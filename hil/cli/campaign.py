@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
 from hil.cli.common import (
     EXIT_VERDICT,
+    add_batch_options,
     add_json_option,
+    batch_engine,
     emit_json,
     output_dir,
     positive_float,
@@ -36,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--jobs",
         type=positive_int,
         default=os.cpu_count() or 1,
-        help="parallel processes (default: all cores)",
+        help="workers (default: all cores)",
     )
     p.add_argument(
         "--fault-start",
@@ -68,6 +71,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="where report.html goes (default out/NAME/campaign)",
     )
     add_json_option(p, "every row")
+    add_batch_options(p)
     p.set_defaults(func=_cmd)
 
 
@@ -94,7 +98,20 @@ def _cmd(args: argparse.Namespace) -> int:
                 f"--only {' '.join(bad)}: unknown fault class (known: {', '.join(sorted(known))})"
             )
         cases = [c for c in cases if c.fault_class in args.only]
-    rows = run_campaign(scn, cases, t_f=args.fault_start, duration_s=args.duration, jobs=args.jobs)
+    from hil.batch.results import ResultsTable
+
+    results = ResultsTable(args.results) if args.results is not None else None
+    rows = run_campaign(
+        scn,
+        cases,
+        t_f=args.fault_start,
+        duration_s=args.duration,
+        jobs=args.jobs,
+        engine=batch_engine(args, args.jobs),
+        scheduler=args.scheduler,
+        results=results,
+        progress=sys.stderr.isatty(),
+    )
     config_misses = [str(m) for m in configuration_misses(scn)]
     if not emit_json(args, rows):
         print_table(scn.name, rows, config_misses)

@@ -49,6 +49,17 @@ def positive_float(text: str) -> float:
     return v
 
 
+def non_negative_float(text: str) -> float:
+    """argparse type: a finite number ≥ 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"{v} must be a finite number >= 0")
+    return v
+
+
 def bus_channel(text: str) -> tuple[str, str]:
     """argparse type: ``NAME=CHANNEL`` (``--bus``), a scenario bus and its python-can channel."""
     name, eq, channel = text.partition("=")
@@ -170,3 +181,45 @@ def write_scenario(scn: Any, out: Path) -> Path:
     path = out / "scenario.yaml"
     path.write_text(yaml.safe_dump(scn.model_dump(mode="json"), sort_keys=False), encoding="utf-8")
     return path
+
+
+#: ``--engine`` choices: where a batch of runs goes (:mod:`hil.batch.engine`)
+ENGINES = ("dask", "process", "inline")
+
+
+def add_batch_options(p: argparse.ArgumentParser, *, results: bool = True) -> None:
+    """``--engine``, ``--scheduler`` (and ``--results``): where a batch runs, where it is kept."""
+    p.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default=None,
+        help="dask (default: an embedded LocalCluster of --jobs workers, or the cluster at "
+        "--scheduler), process (a process pool on this machine) or inline (this process; "
+        "the default with --jobs 1)",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="tcp://HOST:PORT",
+        help="an existing Dask scheduler (default: $DASK_SCHEDULER_ADDRESS, else embedded)",
+    )
+    if results:
+        p.add_argument(
+            "--results",
+            type=Path,
+            default=None,
+            metavar="FILE",
+            help="Parquet results table: every finished run is appended, runs already in it "
+            "are not run again (resume)",
+        )
+
+
+def batch_engine(args: argparse.Namespace, jobs: int) -> str:
+    """The engine a batch command runs on: ``--engine``, else dask (inline for one job)."""
+    import os
+
+    if args.engine is not None:
+        return str(args.engine)
+    if args.scheduler is None and not os.environ.get("DASK_SCHEDULER_ADDRESS") and jobs == 1:
+        return "inline"
+    return "dask"

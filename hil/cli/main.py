@@ -33,6 +33,7 @@ COMMAND_MODULES = (
     "hil.cli.monitor",
     "hil.cli.plot",
     "hil.cli.telemetry_doc",
+    "hil.cli.montecarlo",
 )
 
 

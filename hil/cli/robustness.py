@@ -5,11 +5,14 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from pathlib import Path
 from typing import Any
 
 from hil.cli.common import (
     EXIT_VERDICT,
+    add_batch_options,
     add_json_option,
+    batch_engine,
     emit_json,
     positive_float,
     positive_int,
@@ -55,6 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="DIR",
         help="where report.html goes (default out/NAME/robustness)",
     )
+    add_batch_options(p)
     p.set_defaults(func=_cmd)
 
 
@@ -77,7 +81,19 @@ def _cmd(args: argparse.Namespace) -> int:
         raise HilInitializationError(
             f"--duration {args.duration} must be > metrics.approach_s = {scn.metrics.approach_s}"
         )
-    rows = run_table(scn, todo, duration_s=args.duration, jobs=args.jobs)
+    from hil.batch.results import ResultsTable
+
+    results = ResultsTable(args.results) if args.results is not None else None
+    rows = run_table(
+        scn,
+        todo,
+        duration_s=args.duration,
+        jobs=args.jobs,
+        engine=batch_engine(args, args.jobs),
+        scheduler=args.scheduler,
+        results=results,
+        progress=sys.stderr.isatty(),
+    )
     if not emit_json(args, rows):
         print_table(scn.name, rows)
     unstable = [r for r in rows if r["verdict"] == "unstable"]
