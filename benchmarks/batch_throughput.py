@@ -80,9 +80,7 @@ def main() -> int:
             run_batch(run_sample, warm[:n], batch="warm", scheduler=addr, runs_per_task=1)
             cold[f"dask x{n}"] = time.perf_counter() - t0
             times[f"dask x{n}"] = [batch("dask", scheduler=addr) for _ in range(a.repeats)]
-    times["process x2"] = [
-        batch("process", workers=2, runs_per_task=1) for _ in range(a.repeats)
-    ]
+    times["process x2"] = [batch("process", workers=2, runs_per_task=1) for _ in range(a.repeats)]
     med = {k: statistics.median(v) for k, v in times.items()}
     r_workers = med["dask x1"] / med["dask x2"]
     r_pool = med["process x2"] / med["dask x2"]
