@@ -66,6 +66,16 @@ log = logging.getLogger(__name__)
 #: clock (e.g. simulated time): no latency sample is taken from it.
 LATENCY_PLAUSIBLE_S = 1.0
 
+#: Realtime: plant silence (no SYNC or PlantStatus) that latches PLANT_TIMEOUT (s). The
+#: plant sends every period; half a second is 25 periods at 50 Hz, far beyond any stall of
+#: a loop that still works.
+REALTIME_PLANT_TIMEOUT_S = 0.5
+#: Lockstep: the same (s, wall time). The plant does not send while it waits for the
+#: slowest robot's answer to a tick, up to its reply timeout (the plant daemon's default
+#: 0.5 s): a watchdog no longer than that wait would safe-stop this robot for another
+#: robot's late answer (a lost SYNC there, a slow process). Twice the default wait.
+LOCKSTEP_PLANT_TIMEOUT_S = 1.0
+
 
 @dataclass
 class ControllerOptions(DaemonOptions):
@@ -77,7 +87,9 @@ class ControllerOptions(DaemonOptions):
         Lockstep: run length in simulated time (default: the scenario's).
         Realtime: wall time from the first tick (default: until stopped).
     plant_timeout_s : float
-        Silence of the plant (no SYNC/PlantStatus) that counts as a fault (s).
+        Silence of the plant (no SYNC/PlantStatus) that counts as a fault (s; default
+        by mode: :data:`REALTIME_PLANT_TIMEOUT_S`, and in lockstep, where it must outlast
+        the plant's reply wait, :data:`LOCKSTEP_PLANT_TIMEOUT_S`).
     phase : float
         Realtime: deadlines ``phase · T_s`` after the plant's SYNCs arrive, in [0, 1).
     lock_syncs : int
@@ -85,17 +97,24 @@ class ControllerOptions(DaemonOptions):
     """
 
     duration_s: float | None = None
-    plant_timeout_s: float = 0.5
+    plant_timeout_s: float | None = None
     phase: float = 0.25
     lock_syncs: int = 20
+
+    @property
+    def plant_silence_s(self) -> float:
+        """``plant_timeout_s``, or the default of the mode (s)."""
+        if self.plant_timeout_s is not None:
+            return self.plant_timeout_s
+        return LOCKSTEP_PLANT_TIMEOUT_S if self.mode == "lockstep" else REALTIME_PLANT_TIMEOUT_S
 
     def check(self) -> None:
         """Raise :class:`NodeInitializationError` naming a bad option."""
         super().check()
         if self.duration_s is not None and not self.duration_s > 0:
             raise NodeInitializationError(f"--duration {self.duration_s}: must be > 0 s")
-        if not self.plant_timeout_s > 0:
-            raise NodeInitializationError(f"--plant-timeout {self.plant_timeout_s}: must be > 0 s")
+        if not self.plant_silence_s > 0:
+            raise NodeInitializationError(f"--plant-timeout {self.plant_silence_s}: must be > 0 s")
         if not 0.0 <= self.phase < 1.0:
             raise NodeInitializationError(f"--phase {self.phase}: must be in [0, 1)")
         if self.lock_syncs < 1:
@@ -177,7 +196,7 @@ class ControllerDaemon(DaemonBase):
             log.warning(
                 "r%d: plant silent for more than %.3g s: safe stop",
                 self.robot,
-                self.opts.plant_timeout_s,
+                self.opts.plant_silence_s,
             )
         self.plant_timeouts += 1
         self.node.raise_fault(FaultFlag.PLANT_TIMEOUT)
@@ -206,7 +225,7 @@ class ControllerDaemon(DaemonBase):
         T = self.T_s
         n_ticks = round((o.duration_s or self.scn.duration_s) / T)
         node = self.node
-        poll = min(o.poll_s, o.plant_timeout_s / 2.0)
+        poll = min(o.poll_s, o.plant_silence_s / 2.0)
         last_tick = -1
         self._t_end = 0.0
         last_plant: float | None = None  # wall time of the last SYNC
@@ -214,7 +233,7 @@ class ControllerDaemon(DaemonBase):
             msg = self._recv(poll)
             now = o.clock()
             if msg is None:
-                if last_plant is not None and now - last_plant > o.plant_timeout_s:
+                if last_plant is not None and now - last_plant > o.plant_silence_s:
                     self._plant_silent()
                     t = (last_tick + 1) * T
                     self._send(node.step(t))
@@ -290,7 +309,7 @@ class ControllerDaemon(DaemonBase):
                     state["last_plant"] = tick.woke
                 elif aid == self._odo_id:
                     odo_stamp = msg.timestamp
-            if tick.woke - state["last_plant"] > o.plant_timeout_s:
+            if tick.woke - state["last_plant"] > o.plant_silence_s:
                 if not node.faults & FaultFlag.PLANT_TIMEOUT:
                     self._plant_silent()
             wall = o.wall()
@@ -328,6 +347,7 @@ class ControllerDaemon(DaemonBase):
             "rejected": dict(c.rejected),
             "saturated_ticks": c.saturated_ticks,
             "traction_limited_ticks": c.traction_limited_ticks,
+            "resequenced_syncs": c.resequenced_syncs,
             # node time of each fault's first raise; realtime node time + t0 is the monotonic
             # clock, on which the loop's stalls are reported too
             "first_fault_t": dict(node.first_fault_t),

@@ -292,7 +292,7 @@ def test_launch_on_two_buses_over_two_bridges(tmp_path: Path) -> None:
     path = tmp_path / "tri.yaml"
     path.write_text("extends: triangle3\nname: tri\nduration_s: 1.0\ndisturbances: []\n")
     out = tmp_path / "d"
-    timeouts = ["--reply-timeout", "5", "--plant-timeout", "5"]
+    timeouts = ["--reply-timeout", "5", "--plant-timeout", "10"]
     rc = main(["launch", str(path), "--remote-server", "--out", str(out), "--json", *timeouts])
     assert rc == 1  # 1 s is too short to converge: the verdict, not a dead daemon (3)
     assert (out / "remote-server-a.log").exists() and (out / "remote-server-b.log").exists()

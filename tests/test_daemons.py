@@ -377,3 +377,60 @@ def test_realtime_in_process_1khz_reports_jitter_and_changes_nothing_else(
         tmp_path / "free" / "can.blf"
     ).read_bytes()
     assert paced.summary["verdict"] == free.summary["verdict"] == "converged"
+
+
+# ------------------------------------------------------------------ lockstep watchdog
+def test_lockstep_plant_watchdog_outlasts_the_plants_reply_wait() -> None:
+    """In lockstep the plant is silent while it waits for the slowest robot: each
+    controller's default plant watchdog is longer than the plant's default wait (options
+    and command line), and ``launch`` derives or refuses a pair that is not."""
+    from firmware_model.daemon import LOCKSTEP_PLANT_TIMEOUT_S, REALTIME_PLANT_TIMEOUT_S
+    from hil.cli.main import build_parser
+    from hil.daemons.launch import lockstep_plant_timeout
+    from hil.errors import HilInitializationError
+
+    wait = PlantOptions().reply_timeout_s
+    plant_cli = build_parser().parse_args(["plant", "seed_circle"]).reply_timeout
+    assert ControllerOptions(mode="lockstep").plant_silence_s == LOCKSTEP_PLANT_TIMEOUT_S
+    assert LOCKSTEP_PLANT_TIMEOUT_S > max(wait, plant_cli)
+    assert ControllerOptions(mode="realtime").plant_silence_s == REALTIME_PLANT_TIMEOUT_S
+    assert ControllerOptions(mode="lockstep", plant_timeout_s=0.2).plant_silence_s == 0.2
+    assert lockstep_plant_timeout(None, None) is None  # the controllers' default
+    assert lockstep_plant_timeout(None, 3.0) == 6.0
+    assert lockstep_plant_timeout(wait + 0.01, None) == wait + 0.01
+    with pytest.raises(HilInitializationError, match=r"--plant-timeout 5.0: must be > .*5.0"):
+        lockstep_plant_timeout(5.0, 5.0)
+    with pytest.raises(HilInitializationError, match=rf"--reply-timeout {wait}"):
+        lockstep_plant_timeout(wait, None)
+
+
+def test_one_robots_late_answer_does_not_trip_the_others_plant_watchdog(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """r2 withholds its answer to one tick (a lost SYNC there, a stalled process): the
+    plant waits its full reply timeout (0.5 s) for it, silent on the bus. With the lockstep
+    default plant watchdog neither controller takes that silence for a dead plant (with a
+    watchdog equal to the wait, as before, they raced it: the SocketCAN replay test's
+    robots latched PLANT_TIMEOUT). What r2's missing command then does to its own motor
+    driver is the plant's business, not this test's."""
+    skipped: list[int] = []
+    send = ControllerDaemon._send
+
+    def late(self: ControllerDaemon, frames: list[can.Message], stamp: float | None = None) -> None:
+        if self.robot == 2 and self.node.counters.ticks == 200 and not skipped:
+            skipped.append(len(frames))  # r2's answer to this tick never goes out
+            return
+        send(self, frames, stamp)
+
+    monkeypatch.setattr(ControllerDaemon, "_send", late)
+    reports = run_threads(
+        short_seed(0.8), "lockstep", tmp_path, plant_opts={"reply_timeout_s": 0.5}
+    )
+    assert skipped and skipped[0] > 0
+    plant = reports["plant"]
+    assert plant["end_reason"] == "completed"
+    assert plant["robots"]["r2"]["reply_timeouts"] == 1  # it waited the full 0.5 s
+    for name in ("r1", "r2"):
+        rep = reports[name]
+        assert rep["end_reason"] == "completed"
+        assert rep["plant_timeouts"] == 0 and "PLANT_TIMEOUT" not in rep["faults"], rep["faults"]

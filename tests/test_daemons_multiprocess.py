@@ -119,7 +119,7 @@ def test_lockstep_three_processes_reproduce_the_in_process_run(
     scn = config.load_file("seed_circle")
     t0 = time.monotonic()
     # generous peer timeouts: a loaded CI machine must not turn a slow tick into a fault
-    timeouts = ["--reply-timeout", "5", "--plant-timeout", "5"]
+    timeouts = ["--reply-timeout", "5", "--plant-timeout", "10"]
     rc = main(["launch", "seed_circle", "--remote-server", "--out", str(tmp_path / "d"), *timeouts])
     wall_daemons = time.monotonic() - t0
     assert rc == 0

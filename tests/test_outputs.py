@@ -513,7 +513,7 @@ def test_launch_prints_runs_summary_table(tmp_path: Path) -> None:
         "--reply-timeout",
         "5",
         "--plant-timeout",
-        "5",
+        "10",
         timeout=300,
     )
     assert p.returncode == 1, p.stderr  # 0.3 s: not converged

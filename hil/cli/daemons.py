@@ -19,6 +19,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from firmware_model.daemon import LOCKSTEP_PLANT_TIMEOUT_S
 from firmware_model.reports import write_json
 from hil.cli.common import (
     BUS_HELP,
@@ -131,9 +132,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--plant-timeout",
         type=positive_float,
-        default=0.5,
+        default=None,
         metavar="S",
-        help="plant silence that triggers a safe stop (s)",
+        help="plant silence that triggers a safe stop (s; default: realtime 0.5, lockstep "
+        f"{LOCKSTEP_PLANT_TIMEOUT_S}: longer than the plant's default --reply-timeout, "
+        "which it may spend waiting for another robot's answer)",
     )
     p.add_argument(
         "--phase",
@@ -298,7 +301,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
         mode=args.mode,
         out_dir=_out(args, scn),
         duration_s=args.duration if args.mode == "realtime" else None,
-        plant_timeout_s=args.plant_timeout,
+        plant_timeout_s=args.plant_timeout,  # None: the default of its mode
         phase=args.phase,
         ready_file=args.ready_file,
         **_rt(args),
@@ -364,7 +367,7 @@ def _cmd_plant(args: argparse.Namespace) -> int:
 
 
 def _cmd_launch(args: argparse.Namespace) -> int:
-    from hil.daemons.launch import run_launch
+    from hil.daemons.launch import lockstep_plant_timeout, run_launch
     from hil.daemons.merge import merge_run
     from hil.errors import HilInitializationError
     from hil.run.bus import bus_channels
@@ -412,7 +415,11 @@ def _cmd_launch(args: argparse.Namespace) -> int:
     ctrl_extra: list[str] = []
     if args.reply_timeout is not None:
         plant_extra += ["--reply-timeout", repr(args.reply_timeout)]
-    if args.plant_timeout is not None:
+    if args.mode == "lockstep":
+        plant_timeout = lockstep_plant_timeout(args.plant_timeout, args.reply_timeout)
+        if plant_timeout is not None:
+            ctrl_extra += ["--plant-timeout", repr(plant_timeout)]
+    elif args.plant_timeout is not None:
         ctrl_extra += ["--plant-timeout", repr(args.plant_timeout)]
     status, launch, info = run_launch(
         args.scenario,

@@ -446,3 +446,32 @@ def run_launch(
             server.close()
     info["wall_time_s"] = time.monotonic() - t0
     return status, launch, info
+
+
+def lockstep_plant_timeout(
+    plant_timeout_s: float | None, reply_timeout_s: float | None
+) -> float | None:
+    """The controllers' ``--plant-timeout`` for a lockstep launch (s), or ``None`` for theirs.
+
+    In lockstep the plant is silent while it waits for the slowest robot's answer, up to
+    its reply timeout; a controller whose plant watchdog fires first safe-stops for
+    another robot's delay. So the watchdog must outlast the wait: twice a given
+    ``--reply-timeout`` when no ``--plant-timeout`` is given (``None`` with neither: the
+    controllers' lockstep default outlasts the plant's default wait), and a given pair
+    that does not is refused, naming both.
+    """
+    from hil.errors import HilInitializationError
+
+    if plant_timeout_s is None:
+        return None if reply_timeout_s is None else 2.0 * reply_timeout_s
+    if reply_timeout_s is None:
+        from hil.daemons.plant import PlantOptions
+
+        reply_timeout_s = PlantOptions.reply_timeout_s
+    if not plant_timeout_s > reply_timeout_s:
+        raise HilInitializationError(
+            f"--plant-timeout {plant_timeout_s}: must be > the plant's --reply-timeout "
+            f"{reply_timeout_s} s in lockstep (the plant is silent while it waits that long "
+            "for the slowest robot; a shorter watchdog stops a robot for another's delay)"
+        )
+    return plant_timeout_s

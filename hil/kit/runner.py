@@ -279,9 +279,10 @@ def run_scenario(
     stop_on_unstable : bool
         End the run when the online instability monitor trips.
     peer_timeout_s : float
-        Lockstep over a relay: the plant's longest wait for a robot's command, and the
-        firmware's plant-silence timeout (s). Time there is simulated: a wall-clock
-        silence is a stalled machine, not a fault, so it is generous.
+        Lockstep over a relay: the plant's longest wait for a robot's command (s); the
+        firmware's plant-silence timeout is twice it, so that it outlasts that wait. Time
+        there is simulated: a wall-clock silence is a stalled machine, not a fault, so it is
+        generous.
     ready_timeout_s : float
         Longest wait for controller processes to get ready (s).
 
@@ -485,7 +486,9 @@ def _run_over_relay(
     if isinstance(ctrl, Firmware):
         extra = ctrl.extra_args
         if mode == "lockstep" and "--plant-timeout" not in extra:
-            extra = (*extra, "--plant-timeout", repr(peer_timeout_s))
+            # outlasting the plant's wait for the slowest robot (``peer_timeout_s``), or a
+            # robot would safe-stop for another's late answer (see lockstep_plant_timeout)
+            extra = (*extra, "--plant-timeout", repr(2.0 * peer_timeout_s))
         sub = Firmware(process=True, extra_args=extra).as_subprocess()
     elif isinstance(ctrl, Subprocess):
         sub = ctrl
