@@ -88,6 +88,7 @@ class NodeCounters:
     saturated_ticks: int = 0
     traction_limited_ticks: int = 0  # the law asked for more than the floor is believed to take
     gate_reacquisitions: int = 0  # the odometry gate started afresh after a timeout
+    resequenced_syncs: int = 0  # genuine SYNCs taken in the sequence from before a stale run
 
 
 class Inputs:
@@ -184,6 +185,9 @@ class Inputs:
         self.plant_t: float | None = None
         self.last_sync: int | None = None
         self._sync_candidate: int | None = None
+        #: the SYNC sequence before a stale SYNC that arrived in sequence and moved it
+        #: (see :meth:`receive`): the genuine sender's next SYNC may continue from here
+        self._sync_before_stale: tuple[object, int | None] | None = None
         self._ticks_acc = [0, 0]
         self._ticks_last: tuple[int, int] | None = None
         self._wheels = (0.0, 0.0)
@@ -236,9 +240,30 @@ class Inputs:
             # (stale only because a newer tick came first): the sequence moves on with it.
             if res.status is not E2EStatus.OK:
                 rx.rewind(mark)
+            elif self._sync_before_stale is None:
+                # in sequence: it may also be a replayed frame whose counter happens to
+                # be the next one. Keep the sequence from before it, so the genuine next
+                # SYNC is not lost if it continues from there (see below)
+                self._sync_before_stale = mark
             self.counters.rejected["stale_sync"] += 1
             self.latch.raise_(FaultFlag.E2E_SEQUENCE, now)
             return None
+        if kind is K.SYNC and self._sync_before_stale is not None:
+            if res.status in (E2EStatus.WRONG_SEQUENCE, E2EStatus.REPEATED):
+                # a newer SYNC out of the sequence that stale SYNCs moved on, in sequence
+                # with the one before them: the genuine sender's next frame after a replay
+                # whose counters ran in sequence (a 4-bit counter: 11 replayed SYNCs hit
+                # the expected one with probability 11/16). Taken, the replay costs no tick.
+                now_mark = rx.mark()
+                rx.rewind(self._sync_before_stale)
+                retry = rx.check(msg.data)
+                if retry.ok:
+                    res = retry
+                    self.counters.resequenced_syncs += 1
+                else:
+                    rx.rewind(now_mark)
+            if res.ok:
+                self._sync_before_stale = None
         if not res.ok:
             st = res.status
             self.counters.rejected[st.value] += 1
@@ -399,7 +424,11 @@ class Inputs:
         hist = self.cmd_hist
         d = self._delay
         n = len(hist)
-        taus = [hist[n - j] for j in (d, d + 1, d + 2, d + 3) if 1 <= j <= n] or [(0.0, 0.0)]
+        # a candidate older than the first command is the torque before it: none (the
+        # drives were at rest). Without it a realtime node's first command after its phase
+        # lock was judged as already acting, and the still-standing wheels' frames failed.
+        taus = [hist[n - j] if j <= n else (0.0, 0.0) for j in (d, d + 1, d + 2, d + 3) if j >= 1]
+        taus = taus or [(0.0, 0.0)]
         b = m.half_track
         v, w = 0.5 * (vr + vl), 0.5 * (vr - vl) / b
         th = self._heading()

@@ -37,7 +37,11 @@ from hil.emulator.node import PlantNode
 K = MessageKind
 
 EXAMPLES = 45  # hypothesis examples: one episode each
-WARMUP_TICKS = 10  # 25 ms of valid streams; every node is in RUN from the first tick
+WARMUP_TICKS = 10  # 20 ms of valid streams at least, then on until every node is in RUN
+# ... within this bound: in this harness triangle3's robot 3 fails its odometry gate in the
+# start transient (its model predicts the rim acceleration of the bare robot, −30 m/s², the
+# coupled wheel makes −7 m/s²), stops and is RESET by the supervisor into RUN again
+WARMUP_MAX_TICKS = 200
 FUZZ_TICKS = 600  # 1.2 s at 500 Hz per episode, 1..4 mutations per tick
 # bounds, each below what 7 runs of 45 × 600 ticks measured (other seeds every run; triangle3
 # at 500 Hz since issue 11)
@@ -305,12 +309,15 @@ class Episode:
             t.plant_accepted[r.cls] += r.plant_accepted
 
     def warm_up(self, k: int, ticks: int) -> int:
-        """``ticks`` ticks of valid streams from tick ``k``; every node must end in RUN."""
-        for j in range(k, k + ticks):
+        """At least ``ticks`` ticks of valid streams from tick ``k``, then on until every node
+        is in RUN (within ``WARMUP_MAX_TICKS``); returns the next tick."""
+        j = k
+        while j < k + ticks or any(nd.state is not NodeState.RUN for nd in self.nodes):
+            states = [nd.state for nd in self.nodes]
+            assert j < k + WARMUP_MAX_TICKS, f"not all nodes in RUN at tick {j}: {states}"
             self.tick(j, [])
-        states = [nd.state for nd in self.nodes]
-        assert states == [NodeState.RUN] * self.n, f"not all nodes in RUN at tick {j}: {states}"
-        return k + ticks
+            j += 1
+        return j
 
     def restart(self) -> int:
         """Power-cycle the nodes in a fresh world; returns the next tick (warm-up not fuzzed).

@@ -153,3 +153,49 @@ def test_a_replayed_stretch_of_syncs_is_rejected_and_costs_no_tick() -> None:
         assert nd.counters.rejected["stale_sync"] == 10
         assert nd.counters.ticks == 300
         assert nd.state is NodeState.RUN
+
+
+def test_a_replayed_stretch_costs_no_tick_at_any_counter_alignment() -> None:
+    """The same replay at each of 16 consecutive ticks: one of them lines the ten captured
+    SYNCs' 4-bit alive counters up with every possible expected counter. Where the stretch
+    runs in sequence with the genuine one, its stale SYNCs move the E2E sequence (the
+    receiver cannot tell them from the sender's next frames); the genuine SYNC after them
+    is then taken in the sequence from before them. At every alignment no node misses a
+    tick or leaves RUN — and the re-sequencing path was taken at some (counted)."""
+    resequenced = 0
+    for at in range(200, 216):
+        captured: list[can.Message] = []
+
+        def replay(
+            k: int, frames: list[can.Message], at: int = at, captured: list = captured
+        ) -> None:
+            if 100 <= k < 110:
+                captured.append(frames[index(frames, K.SYNC)])
+            if k == at:
+                frames[index(frames, K.SYNC) : index(frames, K.SYNC)] = captured
+
+        nodes = run(240, replay)
+        for nd in nodes:
+            assert nd.counters.rejected["stale_sync"] == 10, at
+            assert nd.counters.ticks == 240, (at, dict(nd.counters.rejected))
+            assert nd.state is NodeState.RUN, at
+            resequenced += nd.counters.resequenced_syncs
+    # ten consecutive counters reach the expected one at 10 of the 16 alignments (in
+    # sequence from some replayed SYNC on), for each of triangle3's three nodes
+    assert resequenced >= 3 * 9, resequenced  # measured 30 = 3 × 10
+
+
+def test_the_gate_keeps_the_torque_before_the_first_command_as_a_candidate() -> None:
+    """A node that has sent fewer commands than its delay window (a realtime node just
+    after its phase lock, while the plant has run for 20 ticks) must still accept frames
+    of wheels that stand: the torque before its first command was none. Measured before
+    the fix: seed_circle in realtime at 200 Hz, every controller's first frames after the
+    lock failed the gate, ODOMETRY_TIMEOUT, the team stopped at 0.12 s."""
+    node = ControllerNode(config.load_file("seed_circle"), 1, CODEC)
+    inp = node.inputs
+    inp.cmd_hist.clear()
+    inp.cmd_hist.append((0.4, -0.4))  # one hard command, just sent
+    cands = inp._predicted_rim_accel(0.0, 0.0)
+    assert len(cands) == 4 if inp._delay >= 1 else len(cands) == 3
+    assert any(abs(ar) < 1e-9 and abs(al) < 1e-9 for ar, al in cands), cands  # at rest
+    assert any(abs(ar) > 1.0 for ar, _ in cands), cands  # and the command's acceleration
