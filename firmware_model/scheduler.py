@@ -81,7 +81,11 @@ class DurationHistogram:
         if self.count == 0:
             return 0.0
         rank = max(1, math.ceil(q / 100.0 * self.count))
-        cum = np.cumsum(self._bins)
+        # only the bins up to the largest duration's hold counts: a cumulative sum over all
+        # 65 537 took ≈ 60 µs on a PC, ≈ 1 ms in CI's emulated guest, several times per
+        # Timing frame — a periodic stall of the very loop whose jitter it reports
+        top = min(int(self.max_s * 1e6 + 0.5), self.max_us + 1)
+        cum = np.cumsum(self._bins[: top + 1])
         return float(np.searchsorted(cum, rank))
 
     @property
