@@ -246,6 +246,8 @@ def test_check_safety_cli_passes_shows_goals_reasons_and_margins() -> None:
     reasons = " ".join(require_goals(SEED).max_energy_J.reason.split())
     assert reasons[:60] in " ".join(p.stdout.split())
     assert "check-safety passed" in p.stdout and "node_silent" in p.stdout
+    assert "[bold]" not in p.stdout and "[/]" not in p.stdout  # markup rendered, not printed
+    assert "  SG1 FTTI (ms): " in p.stdout
     j = _cli("check-safety", "seed_circle", "--json")
     rep = json.loads(j.stdout)
     assert j.returncode == 0 and rep["ok"] is True

@@ -78,10 +78,9 @@ def print_report(rep: Any, *, all_terms: bool = False) -> None:
     c.print("safety goals:")
     for g in rep.goals.values():
         c.print(
-            f"  [bold]{g['id']}[/] {g['title']} ({g['unit']}): {g['statement']} "
-            f"{g['limit']:g} {g['unit']}",
+            f"  [bold]{escape(str(g['id']))}[/] "
+            + escape(f"{g['title']} ({g['unit']}): {g['statement']} {g['limit']:g} {g['unit']}"),
             highlight=False,
-            markup=False,
         )
         c.print(f"      reason: {g['reason']}", highlight=False, markup=False)
     t = Table(box=box.SIMPLE_HEAD, padding=(0, 1), title="fault paths (worst robot of each)")
