@@ -279,6 +279,30 @@ def test_prediction_equals_the_frames_of_a_lockstep_run(
     assert sum(sum(g.counts.values()) for g in log.buses) == sum(log.counts.values())
 
 
+def test_a_cycle_shorter_than_the_control_period_is_predicted_once_a_tick(
+    codec: dbc.Codec,
+) -> None:
+    """At 25 Hz the 20 ms Status/PlantStatus cycles are shorter than a tick: the nodes send
+    them once a tick. The average load predicted from the frame set equals what a lockstep
+    run sends, per second (taking the DBC cycle instead over-predicted a guest's measured
+    load by 19 %)."""
+    scn = config.with_overrides(config.load_file("seed_circle"), {"timing.control_rate_hz": 25.0})
+    duration = 2.0
+    n_ticks = bl.lockstep_ticks(scn, duration)
+    got = bl.lockstep_frame_counts(scn, duration, codec).buses[0]
+    frames = [f for f in bl.bus_frames(scn, codec, 0) if f.in_lockstep]
+    status = codec.frame_id(K.STATUS, 1)
+    assert next(f for f in frames if f.frame_id == status).period_s == Fraction(1, 25)
+
+    def bits(dlc: int) -> int:
+        return 47 + 8 * dlc
+
+    predicted = sum(Fraction(bits(f.dlc)) / f.period_s for f in frames)
+    dlc = {f.frame_id: f.dlc for f in frames}
+    sent = sum(c * bits(dlc[i]) for i, c in got.counts.items()) / (n_ticks * Fraction(1, 25))
+    assert abs(float(predicted / sent) - 1.0) < 0.02, (float(predicted), float(sent))
+
+
 def test_a_team_stop_adds_event_supervisor_frames(codec: dbc.Codec) -> None:
     # seed_gamma1 (γ = 1 at 1 kHz) goes unstable; a node leaves RUN and the supervisor
     # sends STOP at once, off its 100 ms cycle: one frame more than the periodic model

@@ -122,9 +122,10 @@ def scenario_frames(
     Control-path frames (Sync, R{i}_Odometry, R{i}_Force, R{i}_MotorCmd) are sent once
     per control tick at the scenario's ``timing.control_rate_hz``; the others (Supervisor,
     Status, PlantStatus, Timing, Latency, PlantTiming) follow their DBC cycle times. Nodes
-    count those in ticks (:func:`ticks_between`), so the period used is the shorter of the
-    DBC cycle and the tick-quantized one (they agree whenever the cycle is a multiple of
-    the control period). ``R{i}_Pose`` is in the set only for robots with a pose sensor,
+    count those in ticks (:func:`ticks_between`), so the period is the tick-quantized one,
+    what the nodes send (it equals the DBC cycle whenever that is a multiple of the control
+    period; a cycle shorter than the period is sent once a tick — at 25 Hz the 20 ms Status
+    every 40 ms: taking the DBC cycle there over-predicted a guest's measured load by 19 %). ``R{i}_Pose`` is in the set only for robots with a pose sensor,
     with the sensor's configured rate quantized to ticks.
 
     Parameters
@@ -174,7 +175,7 @@ def scenario_frames(
         if kind in PER_TICK_KINDS:
             period = T
         else:
-            period = min(Fraction(str(codec.cycle_time_s(kind))), every * T)
+            period = every * T
         senders: Sequence[int | None] = on_bus if kind.per_robot else [None]
         if kind is K.POSE:
             # sent only for robots with a pose sensor, at its configured rate in ticks
