@@ -3,7 +3,7 @@
 These run where ``vcan0`` exists: natively on a Linux workstation, and in CI inside the
 qemu guest of ``.ci/socketcan-vm`` (which fails when one of them is skipped there).
 Python is 10-20x slower in that guest (TCG), so the runs are short: 2 s of the seeds'
-task in lockstep, a few seconds of a 50 Hz realtime run. Waits are bounded polls of a
+task in lockstep, a few seconds of a 25 Hz realtime run. Waits are bounded polls of a
 condition (a ready file, the interface's frame counter, a receiver on the kernel's
 list), never a bare sleep before a check.
 
@@ -11,7 +11,7 @@ Each run is one module-scoped fixture; several tests read it:
 
 * ``lockstep``: the in-process run on the ``virtual`` bus (the reference), then
   ``pvfc-hil launch`` on vcan0 with ``candump -L`` listening;
-* ``realtime``: plant and two controllers started by hand on their 50 Hz loops, three
+* ``realtime``: plant and two controllers started by hand on their 25 Hz loops, three
   ``canbusload`` (nominal, exact and worst-case bits) listening, then SIGTERM to each;
 * ``attacked``: a lockstep launch with ``cansend`` forging Supervisor STOPs and
   ``canplayer`` replaying a stretch of the reference capture;
@@ -79,7 +79,7 @@ pytestmark = pytest.mark.socketcan
 EXIT_WITHIN_S = 5.0 if IN_VM else 1.0
 
 #: lockstep peer timeouts: generous, a slow guest must not turn a slow tick into a fault
-TIMEOUTS = ("--reply-timeout", "5", "--plant-timeout", "5")
+TIMEOUTS = ("--reply-timeout", "5", "--plant-timeout", "10")
 
 #: realtime run: wall time from the plant's start to the first SIGTERM (s)
 RUN_S = 8.0
@@ -118,20 +118,24 @@ def scenarios(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         # the seeds' task cut to 2 s (its push starts at 15 s)
         "short": write_scenario(d / "short2.yaml", "seed_circle", duration_s=2.0, disturbances=[]),
         "long": write_scenario(d / "long20.yaml", "seed_circle", duration_s=14.0, disturbances=[]),
-        # seed_realtime200 at a rate the guest keeps (50 Hz): RK4 at 200 Hz, γ for λ·T_s = 0.2;
-        # at T_s = 20 ms observer mode's φ̈ compensation (g = 0.75) is unstable and the
-        # observer pole too fast: absorb mode, K_ob·T_s = 0.5 (check-gains: every loop OK)
-        "rt50": write_scenario(
-            d / "rt50.yaml",
+        # seed_realtime200 at a rate the guest keeps (25 Hz): in the TCG guest the plant's
+        # tick takes ≈ 12 ms (p99 32 ms; ≈ 10× the host's 1.3 ms), so at 50 Hz its loop
+        # overran 47 of 517 periods. RK4 at 50 Hz, γ for λ·T_s = 0.2; at T_s = 40 ms observer
+        # mode's φ̈ compensation (g = 0.75) is unstable and the observer pole too fast: absorb
+        # mode, K_ob·T_s = 0.5; the field's k = 5 1/m keeps its rate ν at 10 % of λ = 5 1/s
+        # (check-gains: every loop OK)
+        "rt": write_scenario(
+            d / "rt25.yaml",
             "seed_realtime200",
             duration_s=30.0,
             disturbances=[],
             **{
-                "timing.control_rate_hz": 50.0,
-                "timing.plant_substeps": 4,
-                "controller.pvfc.gamma": 0.01,
+                "timing.control_rate_hz": 25.0,
+                "timing.plant_substeps": 2,
+                "controller.pvfc.gamma": 0.005,
                 "controller.rot_comp": "absorb",
-                "controller.observer_gain_per_s": 25.0,
+                "controller.observer_gain_per_s": 12.5,
+                "field.k_per_m": 5.0,
             },
         ),
     }
@@ -316,10 +320,10 @@ class RealtimeRun:
 def realtime(
     tools: str, scenarios: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
 ) -> RealtimeRun:
-    """rt50 by hand: two realtime controllers, then the plant (each its own 50 Hz loop),
+    """rt by hand: two realtime controllers, then the plant (each its own 25 Hz loop),
     with canbusload counting; after ``RUN_S`` of running, SIGTERM to r1, the plant, r2."""
     out = tmp_path_factory.mktemp("realtime")
-    scn = str(scenarios["rt50"])
+    scn = str(scenarios["rt"])
     common = ["--mode", "realtime", "--interface", "socketcan", "--channel", tools]
     common += ["--out", str(out)]
     exit_s: dict[str, float] = {}
@@ -396,8 +400,8 @@ def test_sigterm_to_each_daemon_on_vcan_exits_cleanly(realtime: RealtimeRun) -> 
         assert int(v["Mode"]) == MotorMode.OFF and v["TorqueRight"] == v["TorqueLeft"] == 0.0
 
 
-def test_realtime_50hz_on_vcan_keeps_its_rate(realtime: RealtimeRun) -> None:
-    """The three 50 Hz loops on the kernel bus: every loop ran, missed at most
+def test_realtime_25hz_on_vcan_keeps_its_rate(realtime: RealtimeRun) -> None:
+    """The three 25 Hz loops on the kernel bus: every loop ran, missed at most
     ``MAX_MISS_RATE`` of its deadlines, and each controller answered the plant (sensor →
     command latency measured from the kernel's receive stamp). Jitter is reported."""
     rows = []
@@ -406,13 +410,15 @@ def test_realtime_50hz_on_vcan_keeps_its_rate(realtime: RealtimeRun) -> None:
         assert loop["ticks"] > 0 and loop["deadlines"] >= loop["ticks"]
         rows.append(
             f"{name} jitter p50/p99/max {loop['jitter_p50_us']:.0f}/{loop['jitter_p99_us']:.0f}/"
-            f"{loop['jitter_max_us']:.0f} µs, misses {loop['misses']}/{loop['deadlines']}"
+            f"{loop['jitter_max_us']:.0f} µs, misses {loop['misses']}/{loop['deadlines']} "
+            f"(overruns {loop['overruns']}, late wake-ups {loop['late_wakeups']}), "
+            f"exec p50/p99 {loop['exec_p50_us']:.0f}/{loop['exec_p99_us']:.0f} µs"
             + (f", latency p50 {loop['latency_p50_us']:.0f} µs" if loop["latency_samples"] else "")
         )
         assert loop["misses"] <= MAX_MISS_RATE * loop["deadlines"], rows[-1]
         if name != "plant":
             assert loop["latency_samples"] > 0
-    report("realtime 50 Hz on vcan0", "; ".join(rows))
+    report("realtime 25 Hz on vcan0", "; ".join(rows))
 
 
 def _steady(samples: list[Any], window: tuple[float, float]) -> list[Any]:
@@ -436,7 +442,7 @@ def test_canbusload_measures_busloads_average_prediction(
     nominal and exact within 10 % of the prediction, nominal ≤ exact ≤ worst case.
     """
     res = subprocess.run(
-        cli("busload", str(scenarios["rt50"]), "--json"), capture_output=True, text=True
+        cli("busload", str(scenarios["rt"]), "--json"), capture_output=True, text=True
     )
     pred = json.loads(res.stdout)
     predicted = pred["average_utilization"]
@@ -449,7 +455,7 @@ def test_canbusload_measures_busloads_average_prediction(
     m_worst = statistics.median(s.bits for s in worst) / 1e6
     frames = statistics.median(s.frames for s in nominal)
     report(
-        "canbusload vcan0@1000000 (50 Hz)",
+        "canbusload vcan0@1000000 (25 Hz)",
         f"{frames:.0f} frames/s; measured {100 * m_nom:.2f} % nominal, {100 * m_exact:.2f} % "
         f"exact stuffing, {100 * m_worst:.2f} % worst case; predicted average "
         f"{100 * predicted:.2f} %, worst case {100 * pred['utilization']:.2f} %",
@@ -544,7 +550,9 @@ def test_forged_stop_with_a_wrong_crc_is_rejected_by_every_node(attacked: Attack
 def test_replayed_stretch_is_rejected_and_the_run_goes_on(attacked: AttackedRun) -> None:
     """A stretch of the reference capture (ticks ≈ 50-60: SYNC, odometry, force,
     PlantStatus, Supervisor) replayed with ``canplayer`` at tick ≈ 550. A replayed SYNC is
-    stale and rejected without moving the E2E sequence; a replayed odometry frame fails
+    stale and rejected; where the replayed counters happen to run in sequence they move the
+    E2E sequence, and the genuine SYNC after them is taken in the sequence from before the
+    replay (``resequenced_syncs``: no tick lost); a replayed odometry frame fails
     E2E or the innovation gate (its wheel counts are half a second old). P11's counter is
     no replay defence: after one WRONG_SEQUENCE the receiver resynchronises on the
     replayed counter, so the rest of a burst passes E2E — replayed force readings then
@@ -562,7 +570,8 @@ def test_replayed_stretch_is_rejected_and_the_run_goes_on(attacked: AttackedRun)
             f"r{i}: {mine} replayed to it ({n_odo} odometry, {n_force} force), "
             f"{replay_rejects} rejections "
             f"({', '.join(f'{k} {v}' for k, v in sorted(rej.items()) if k != 'WRONG_CRC')}); "
-            f"{max(0, mine - replay_rejects)} or more passed (old force readings)"
+            f"{max(0, mine - replay_rejects)} or more passed (old force readings); "
+            f"{rep['resequenced_syncs']} genuine SYNC(s) taken in the sequence from before it"
         )
         # every replayed odometry frame fails E2E or the gate
         assert rej["implausible_odometry"] + rej["WRONG_SEQUENCE"] + rej["REPEATED"] >= n_odo > 0
@@ -584,10 +593,13 @@ def _assert_unharmed(run: AttackedRun) -> None:
     assert run.rc in (0, 1), (run.out.with_suffix(".log")).read_text()[-800:]
     assert not any(rb["heartbeat_lost_at_end"] for rb in plant["robots"].values())
     assert not plant["rejected"].get("MotorCmd:CONFLICT")
+    # no node lost a genuine SYNC: the plant never waited out a robot's answer
+    assert all(rb["reply_timeouts"] == 0 for rb in plant["robots"].values()), plant["robots"]
     for i in (1, 2):
         rep = _json(run.out / f"r{i}.json")
         assert rep["end_reason"] == "completed"
-        assert rep["state"] == "RUN", rep
+        why = {k: rep.get(k) for k in ("state", "faults", "first_fault_t", "rejected")}
+        assert rep["state"] == "RUN", why
         stopping = [f for f in rep["faults"] if FaultFlag[f] & STOPPING]
         assert not stopping, stopping
 
@@ -727,3 +739,76 @@ def wait_idle(channel: str) -> bool:
     with open_bus("socketcan", channel, receive_own_messages=True) as b:
         b.send(can.Message(arbitration_id=0x7FF, data=b"\x00", is_extended_id=False))
         return b.recv(timeout=5.0) is not None
+
+
+# ====================================================================== two buses + cangw
+def _add_vcan(dev: str) -> None:
+    if not Path(f"/sys/class/net/{dev}").exists():
+        ip_link("add", "dev", dev, "type", "vcan")
+    ip_link("set", "up", dev)
+
+
+def test_cangw_bridges_two_buses_into_one_monitor_view(tools: str, tmp_path: Path) -> None:
+    """triangle3 on two kernel buses (robots 1, 2 on ``a`` = vcan0, robot 3 on ``b`` =
+    vcan1), 1 s in lockstep; the kernel's CAN gateway (``cangw -e``) routes both into
+    ``vmon``. ``candump -L vmon`` hears every frame of both buses — exactly as many as
+    the plant recorded over its two channels, the global frames once per bus — and
+    ``candump vcan1`` shows that robot 1's and 2's frames never reach bus ``b``."""
+    require_root()
+    subprocess.run(["modprobe", "can-gw"], check=True, capture_output=True, timeout=60)
+    scn = write_scenario(tmp_path / "tri1.yaml", "triangle3", duration_s=1.0, disturbances=[])
+    out = tmp_path / "d"
+    try:
+        for dev in ("vcan1", "vmon"):
+            _add_vcan(dev)
+        for src in (tools, "vcan1"):
+            subprocess.run(["cangw", "-A", "-s", src, "-d", "vmon", "-e"], check=True, timeout=30)
+        with Procs() as procs:
+            mon = start_receiver(
+                procs,
+                "candump-vmon",
+                ["candump", "-L", "-r", "4194304", "vmon"],
+                "vmon",
+                log=tmp_path / "vmon.log",
+            )
+            b = start_receiver(
+                procs,
+                "candump-b",
+                ["candump", "-L", "-r", "4194304", "vcan1"],
+                "vcan1",
+                log=tmp_path / "b.log",
+            )
+            argv = cli(
+                "launch",
+                str(scn),
+                "--interface",
+                "socketcan",
+                "--bus",
+                f"a={tools}",
+                "--bus",
+                "b=vcan1",
+            )
+            launch = procs.start(
+                "launch", [*argv, "--out", str(out), *TIMEOUTS], out.with_suffix(".log")
+            )
+            rc = launch.popen.wait(900)
+            assert mon.stop(signal.SIGINT) == 0 and b.stop(signal.SIGINT) == 0
+    finally:
+        subprocess.run(["cangw", "-F"], capture_output=True, timeout=30)
+        for dev in ("vmon", "vcan1"):
+            subprocess.run(["ip", "link", "delete", dev], capture_output=True, timeout=30)
+    assert rc in (0, 1), (out.with_suffix(".log")).read_text()[-2000:]
+    plant = _json(out / "plant.json")
+    seen = candump_frames(tmp_path / "vmon.log")
+    on_b = candump_frames(tmp_path / "b.log")
+    per_bus = {name: rep["frames_recorded"] for name, rep in plant["buses"].items()}
+    own = {CODEC.frame_id(k, r) for k in K if k.per_robot for r in (1, 2)}
+    leaked = [f for f in on_b if f[1] in own]
+    report(
+        "cangw vcan0 + vcan1 -> vmon (triangle3, 2 buses)",
+        f"vmon heard {len(seen)} frames; plant recorded {per_bus} = {sum(per_bus.values())}; "
+        f"bus b: {len(on_b)} frames, {len(leaked)} of robots 1-2",
+    )
+    assert len(on_b) == per_bus["b"] > 0
+    assert not leaked
+    assert len(seen) == sum(per_bus.values()) == plant["frames_recorded"]
