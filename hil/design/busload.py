@@ -125,7 +125,8 @@ def scenario_frames(
     count those in ticks (:func:`ticks_between`), so the period is the tick-quantized one,
     what the nodes send (it equals the DBC cycle whenever that is a multiple of the control
     period; a cycle shorter than the period is sent once a tick — at 25 Hz the 20 ms Status
-    every 40 ms: taking the DBC cycle there over-predicted a guest's measured load by 19 %). ``R{i}_Pose`` is in the set only for robots with a pose sensor,
+    every 40 ms: taking the DBC cycle there over-predicted a guest's measured load by 19 %).
+    ``R{i}_Pose`` is in the set only for robots with a pose sensor,
     with the sensor's configured rate quantized to ticks.
 
     Parameters
