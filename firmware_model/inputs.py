@@ -240,20 +240,25 @@ class Inputs:
             # (stale only because a newer tick came first): the sequence moves on with it.
             if res.status is not E2EStatus.OK:
                 rx.rewind(mark)
-            elif self._sync_before_stale is None:
-                # in sequence: it may also be a replayed frame whose counter happens to
-                # be the next one. Keep the sequence from before it, so the genuine next
-                # SYNC is not lost if it continues from there (see below)
+            elif self._sync_before_stale is None and self._replayed_tick(rx, msg.data):
+                # in sequence, but from further back than a reordered neighbour: it may be
+                # a replayed frame whose counter happens to be the next one. Keep the
+                # sequence from before it, so the genuine next SYNC is not lost if it
+                # continues from there (see below)
                 self._sync_before_stale = mark
             self.counters.rejected["stale_sync"] += 1
             self.latch.raise_(FaultFlag.E2E_SEQUENCE, now)
             return None
         if kind is K.SYNC and self._sync_before_stale is not None:
-            if res.status in (E2EStatus.WRONG_SEQUENCE, E2EStatus.REPEATED):
+            if res.status is E2EStatus.WRONG_SEQUENCE:
                 # a newer SYNC out of the sequence that stale SYNCs moved on, in sequence
                 # with the one before them: the genuine sender's next frame after a replay
-                # whose counters ran in sequence (a 4-bit counter: 11 replayed SYNCs hit
-                # the expected one with probability 11/16). Taken, the replay costs no tick.
+                # whose counters ran in sequence for two frames or more (ten replayed SYNCs
+                # line up with the expected counter at 10 of 16 offsets). Taken, the replay
+                # costs no tick. Not for REPEATED: after a single stale frame in sequence a
+                # newer one with its counter is what P11 calls stale data (a forged resend),
+                # and the receiver cannot tell it from the genuine sender's next frame — at
+                # that one offset a replay still costs the node one tick.
                 now_mark = rx.mark()
                 rx.rewind(self._sync_before_stale)
                 retry = rx.check(msg.data)
@@ -332,6 +337,12 @@ class Inputs:
         self._sync_candidate = None
         self.last_sync = tick
         return tick
+
+    def _replayed_tick(self, rx: Receiver, data: bytes | bytearray) -> bool:
+        """A stale SYNC's tick is older than the one before the last accepted: no reorder
+        by one frame explains it (a replay of captured frames does)."""
+        tick = rx.decode(data).get("Tick")
+        return self.last_sync is not None and tick is not None and int(tick) < self.last_sync - 1
 
     def _stale_sync(self, rx: Receiver, data: bytes | bytearray) -> bool:
         """A CRC-valid SYNC whose tick is not newer than the last accepted one."""

@@ -155,14 +155,17 @@ def test_a_replayed_stretch_of_syncs_is_rejected_and_costs_no_tick() -> None:
         assert nd.state is NodeState.RUN
 
 
-def test_a_replayed_stretch_costs_no_tick_at_any_counter_alignment() -> None:
+def test_a_replayed_stretch_costs_at_most_one_tick_at_any_counter_alignment() -> None:
     """The same replay at each of 16 consecutive ticks: one of them lines the ten captured
     SYNCs' 4-bit alive counters up with every possible expected counter. Where the stretch
     runs in sequence with the genuine one, its stale SYNCs move the E2E sequence (the
     receiver cannot tell them from the sender's next frames); the genuine SYNC after them
-    is then taken in the sequence from before them. At every alignment no node misses a
-    tick or leaves RUN — and the re-sequencing path was taken at some (counted)."""
+    is then taken in the sequence from before them (counted). Only where the *last*
+    replayed SYNC alone is in sequence does the genuine one carry its counter — REPEATED,
+    stale data by P11, not taken — and the node misses that one tick. Nowhere does a node
+    leave RUN."""
     resequenced = 0
+    lost: dict[int, list[int]] = {}
     for at in range(200, 216):
         captured: list[can.Message] = []
 
@@ -177,12 +180,14 @@ def test_a_replayed_stretch_costs_no_tick_at_any_counter_alignment() -> None:
         nodes = run(240, replay)
         for nd in nodes:
             assert nd.counters.rejected["stale_sync"] == 10, at
-            assert nd.counters.ticks == 240, (at, dict(nd.counters.rejected))
             assert nd.state is NodeState.RUN, at
             resequenced += nd.counters.resequenced_syncs
-    # ten consecutive counters reach the expected one at 10 of the 16 alignments (in
-    # sequence from some replayed SYNC on), for each of triangle3's three nodes
-    assert resequenced >= 3 * 9, resequenced  # measured 30 = 3 × 10
+            if nd.counters.ticks != 240:
+                lost.setdefault(at, []).append(240 - nd.counters.ticks)
+    assert len(lost) <= 1 and all(n == [1, 1, 1] for n in lost.values()), lost
+    # in sequence from some replayed SYNC on at 10 of the 16 offsets, 9 of them for two
+    # frames or more; triangle3 has three nodes (measured 27)
+    assert resequenced >= 3 * 8, resequenced
 
 
 def test_the_gate_keeps_the_torque_before_the_first_command_as_a_candidate() -> None:

@@ -552,7 +552,8 @@ def test_replayed_stretch_is_rejected_and_the_run_goes_on(attacked: AttackedRun)
     PlantStatus, Supervisor) replayed with ``canplayer`` at tick ≈ 550. A replayed SYNC is
     stale and rejected; where the replayed counters happen to run in sequence they move the
     E2E sequence, and the genuine SYNC after them is taken in the sequence from before the
-    replay (``resequenced_syncs``: no tick lost); a replayed odometry frame fails
+    replay (``resequenced_syncs``; a tick is lost only where the last replayed SYNC alone
+    is in sequence, 1 of 16 offsets); a replayed odometry frame fails
     E2E or the innovation gate (its wheel counts are half a second old). P11's counter is
     no replay defence: after one WRONG_SEQUENCE the receiver resynchronises on the
     replayed counter, so the rest of a burst passes E2E — replayed force readings then
@@ -593,8 +594,10 @@ def _assert_unharmed(run: AttackedRun) -> None:
     assert run.rc in (0, 1), (run.out.with_suffix(".log")).read_text()[-800:]
     assert not any(rb["heartbeat_lost_at_end"] for rb in plant["robots"].values())
     assert not plant["rejected"].get("MotorCmd:CONFLICT")
-    # no node lost a genuine SYNC: the plant never waited out a robot's answer
-    assert all(rb["reply_timeouts"] == 0 for rb in plant["robots"].values()), plant["robots"]
+    # a node lost at most one genuine SYNC (the plant waited out its answer once): at 1 of
+    # 16 replay offsets only the last replayed SYNC is in sequence, and the genuine one after
+    # it repeats its counter (REPEATED, not taken; tests/test_inputs.py)
+    assert all(rb["reply_timeouts"] <= 1 for rb in plant["robots"].values()), plant["robots"]
     for i in (1, 2):
         rep = _json(run.out / f"r{i}.json")
         assert rep["end_reason"] == "completed"
