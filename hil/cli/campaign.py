@@ -12,7 +12,7 @@ from hil.cli.common import (
     EXIT_VERDICT,
     add_batch_options,
     add_json_option,
-    batch_engine,
+    batch_options,
     emit_json,
     output_dir,
     positive_float,
@@ -98,19 +98,8 @@ def _cmd(args: argparse.Namespace) -> int:
                 f"--only {' '.join(bad)}: unknown fault class (known: {', '.join(sorted(known))})"
             )
         cases = [c for c in cases if c.fault_class in args.only]
-    from hil.batch.results import ResultsTable
-
-    results = ResultsTable(args.results) if args.results is not None else None
     rows = run_campaign(
-        scn,
-        cases,
-        t_f=args.fault_start,
-        duration_s=args.duration,
-        jobs=args.jobs,
-        engine=batch_engine(args, args.jobs),
-        scheduler=args.scheduler,
-        results=results,
-        progress=sys.stderr.isatty(),
+        scn, cases, t_f=args.fault_start, duration_s=args.duration, **batch_options(args)
     )
     config_misses = [str(m) for m in configuration_misses(scn)]
     if not emit_json(args, rows):
@@ -248,7 +237,6 @@ def campaign_table(name: str, rows: list[dict[str, Any]]) -> tuple[Any, dict[str
 def print_table(
     name: str, rows: list[dict[str, Any]], config_misses: list[str] | None = None
 ) -> None:
-    import sys
 
     from rich.console import Console
 

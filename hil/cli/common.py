@@ -214,6 +214,22 @@ def add_batch_options(p: argparse.ArgumentParser, *, results: bool = True) -> No
         )
 
 
+def batch_options(args: argparse.Namespace) -> dict[str, Any]:
+    """``jobs``, ``engine``, ``scheduler``, ``results`` and ``progress`` of a batch command,
+    as keyword arguments of ``run_campaign`` and ``run_table`` (from :func:`add_batch_options`)."""
+    import sys
+
+    from hil.batch.results import ResultsTable
+
+    return {
+        "jobs": args.jobs,
+        "engine": batch_engine(args, args.jobs),
+        "scheduler": args.scheduler,
+        "results": ResultsTable(args.results) if args.results is not None else None,
+        "progress": sys.stderr.isatty(),
+    }
+
+
 def batch_engine(args: argparse.Namespace, jobs: int) -> str:
     """The engine a batch command runs on: ``--engine``, else dask (inline for one job)."""
     import os

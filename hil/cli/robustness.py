@@ -12,7 +12,7 @@ from hil.cli.common import (
     EXIT_VERDICT,
     add_batch_options,
     add_json_option,
-    batch_engine,
+    batch_options,
     emit_json,
     positive_float,
     positive_int,
@@ -81,19 +81,7 @@ def _cmd(args: argparse.Namespace) -> int:
         raise HilInitializationError(
             f"--duration {args.duration} must be > metrics.approach_s = {scn.metrics.approach_s}"
         )
-    from hil.batch.results import ResultsTable
-
-    results = ResultsTable(args.results) if args.results is not None else None
-    rows = run_table(
-        scn,
-        todo,
-        duration_s=args.duration,
-        jobs=args.jobs,
-        engine=batch_engine(args, args.jobs),
-        scheduler=args.scheduler,
-        results=results,
-        progress=sys.stderr.isatty(),
-    )
+    rows = run_table(scn, todo, duration_s=args.duration, **batch_options(args))
     if not emit_json(args, rows):
         print_table(scn.name, rows)
     unstable = [r for r in rows if r["verdict"] == "unstable"]
