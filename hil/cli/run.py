@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from firmware_model.reports import write_json
 from hil.cli.common import (
@@ -23,6 +24,9 @@ from hil.cli.common import (
     with_guard,
     write_scenario,
 )
+
+if TYPE_CHECKING:
+    from hil.run.lockstep import RunOptions
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -153,17 +157,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     with progress_bar(enabled=not args.no_progress and not quiet, label=scn.name) as prog:
         res = run_lockstep(
             scn,
-            RunOptions(
-                out_dir=out,
-                interface=args.interface,
-                channel=args.channel,
-                channels=bus_map,
-                log_name=f"can.{args.log_format}",
+            _options(
+                args,
+                out,
+                bus_map,
+                prog,
                 log_offset_s=offset,
                 diagnostics=not args.no_diagnostics,
-                telemetry_every=args.telemetry_every,
-                plots=not args.no_plots,
-                progress=prog,
                 codec=codec,
                 bus_wrapper=inj.bus_wrapper if inj else None,
                 on_tick=inj.on_tick if inj else None,
@@ -201,7 +201,6 @@ def _judged(args: argparse.Namespace, scn: object, out: Path, bus_map: dict[str,
     from hil.analysis.tables import progress_bar
     from hil.errors import HilInitializationError
     from hil.faults.montecarlo import failed, judge_scenario, signature
-    from hil.run.lockstep import RunOptions
 
     s = cast(Any, scn)
     if args.fault_onset is not None:
@@ -216,19 +215,29 @@ def _judged(args: argparse.Namespace, scn: object, out: Path, bus_map: dict[str,
         row = judge_scenario(
             s,
             t_f,
-            RunOptions(
-                out_dir=out,
-                interface=args.interface,
-                channel=args.channel,
-                channels=bus_map,
-                log_name=f"can.{args.log_format}",
-                telemetry_every=args.telemetry_every,
-                plots=not args.no_plots,
-                progress=prog,
-            ),
+            _options(args, out, bus_map, prog),
         )
     row["signature"] = list(signature(row))
     write_json(out / "verdict.json", row)
     if not emit_json(args, row):
         print(f"{s.name}: {row['verdict']}  (run verdict {row['run_verdict']}; {out})")
     return EXIT_VERDICT if failed(row) else 0
+
+
+def _options(
+    args: argparse.Namespace, out: Path, bus_map: Any, prog: Any, **extra: Any
+) -> RunOptions:
+    """The run's options from the command line, shared by a plain and a judged run."""
+    from hil.run.lockstep import RunOptions
+
+    return RunOptions(
+        out_dir=out,
+        interface=args.interface,
+        channel=args.channel,
+        channels=bus_map,
+        log_name=f"can.{args.log_format}",
+        telemetry_every=args.telemetry_every,
+        plots=not args.no_plots,
+        progress=prog,
+        **extra,
+    )
